@@ -1,0 +1,1 @@
+//! Batched, differentiable discrete DMPs (placeholder, filled by the DMP work).

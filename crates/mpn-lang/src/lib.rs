@@ -1,0 +1,1 @@
+//! Language: GloVe word vectors, tokenizer and the n-gram CNN sentence encoder.

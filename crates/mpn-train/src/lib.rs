@@ -1,0 +1,1 @@
+//! Training and evaluation: the MPN assembly, datasets, training loop and metrics.

@@ -1,0 +1,1 @@
+//! Vision: residual convolutional encoder over the image plus a sentence channel.

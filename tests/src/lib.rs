@@ -1,0 +1,1 @@
+//! Cross-crate pipeline tests live in `tests/*.rs`; this library is empty.
