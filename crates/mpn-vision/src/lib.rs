@@ -1,1 +1,2 @@
 //! Vision: residual convolutional encoder over the image plus a sentence channel.
+pub mod conv;
