@@ -1,0 +1,277 @@
+//! A fixed pinhole camera above the table; ray-cast rendering of the scene with Lambertian
+//! shading, projection of world points, and markers for reports.
+
+use std::path::Path;
+
+use image::{Rgb, RgbImage};
+use nalgebra::{Point3, Vector3};
+use parry3d::bounding_volume::{Aabb, BoundingVolume};
+use parry3d::math::{Pose, Vector};
+use parry3d::query::{Ray, RayCast};
+use parry3d::shape::SharedShape;
+use serde::{Deserialize, Serialize};
+
+use crate::convert::bowl_parts;
+use crate::physics::{TABLE_X, TABLE_Y};
+use crate::{Scene, SimError};
+
+/// Albedo of the table top (neutral light grey).
+pub const TABLE_RGB: [u8; 3] = [170, 168, 162];
+/// Colour where a ray misses the table.
+pub const BACKGROUND_RGB: [u8; 3] = [40, 40, 44];
+
+/// Camera placement and image size. The default is the training camera: 128 × 128 px,
+/// 1.2 m above the point (0.45, 0, 0) looking straight down, image up = +x (away from the
+/// robot), image right = −y, 40° field of view, which frames 0.87 m × 0.87 m of the table
+/// (6.8 mm per pixel at the table: a small bowl spans about 18 px, a large one 26 px).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraConfig {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Camera centre, base frame, metres.
+    pub eye: [f64; 3],
+    /// Point the optical axis passes through.
+    pub look_at: [f64; 3],
+    /// Direction that appears upward in the image (must not be parallel to the view axis).
+    pub up: [f64; 3],
+    /// Vertical field of view, degrees (the horizontal one follows from the aspect ratio).
+    pub fov_y_deg: f64,
+    /// Direction towards the light (normalised internally).
+    pub light_dir: [f64; 3],
+    /// Ambient fraction of the shading, `0..=1`.
+    pub ambient: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        CameraConfig {
+            width: 128,
+            height: 128,
+            eye: [0.45, 0.0, 1.2],
+            look_at: [0.45, 0.0, 0.0],
+            up: [1.0, 0.0, 0.0],
+            fov_y_deg: 40.0,
+            light_dir: [0.35, 0.25, 1.0],
+            ambient: 0.35,
+        }
+    }
+}
+
+/// Orthonormal camera frame and tangent scales.
+struct Frame {
+    eye: Vector3<f64>,
+    fwd: Vector3<f64>,
+    right: Vector3<f64>,
+    up: Vector3<f64>,
+    tan_x: f64,
+    tan_y: f64,
+    w: f64,
+    h: f64,
+}
+
+impl Frame {
+    fn new(cam: &CameraConfig) -> Option<Frame> {
+        let eye = Vector3::from(cam.eye);
+        let fwd = (Vector3::from(cam.look_at) - eye).try_normalize(1e-12)?;
+        let right = fwd.cross(&Vector3::from(cam.up)).try_normalize(1e-12)?;
+        let up = right.cross(&fwd);
+        let (w, h) = (cam.width.max(1) as f64, cam.height.max(1) as f64);
+        let fov = cam.fov_y_deg.to_radians();
+        if !(fov.is_finite() && fov > 0.0 && fov < std::f64::consts::PI) {
+            return None;
+        }
+        let tan_y = (fov / 2.0).tan();
+        Some(Frame {
+            eye,
+            fwd,
+            right,
+            up,
+            tan_x: tan_y * w / h,
+            tan_y,
+            w,
+            h,
+        })
+    }
+}
+
+/// Pixel coordinates `(u, v)` of a base-frame point (`u` rightwards, `v` downwards; pixel
+/// `(i, j)` covers `[i, i+1) × [j, j+1)`), or `None` when it is behind the camera or outside
+/// the image.
+pub fn project(cam: &CameraConfig, p: [f64; 3]) -> Option<(f32, f32)> {
+    let f = Frame::new(cam)?;
+    let d = Vector3::from(p) - f.eye;
+    let z = d.dot(&f.fwd);
+    if !(z > 1e-9) {
+        return None;
+    }
+    let x = d.dot(&f.right) / z / f.tan_x;
+    let y = d.dot(&f.up) / z / f.tan_y;
+    let u = (x + 1.0) / 2.0 * f.w;
+    let v = (1.0 - y) / 2.0 * f.h;
+    (u >= 0.0 && u < f.w && v >= 0.0 && v < f.h).then_some((u as f32, v as f32))
+}
+
+struct BowlGeom {
+    aabb: Aabb,
+    parts: Vec<(Pose, SharedShape)>,
+    albedo: [f64; 3],
+}
+
+/// Renders the scene (table and bowls; the arm and the cube are not drawn) by casting one
+/// ray per pixel against the bowls' parry shapes (each bowl's parts are tested only when
+/// the ray hits the bowl's bounding box) and the table plane, with Lambertian shading
+/// `albedo · (ambient + (1 − ambient) · max(0, n·l))`. Deterministic: same scene and
+/// camera, same bytes. A degenerate camera (zero-length view axis, `up` parallel to it,
+/// bad field of view) gives a background-coloured image.
+pub fn render(scene: &Scene, cam: &CameraConfig) -> RgbImage {
+    let mut img = RgbImage::from_pixel(cam.width, cam.height, Rgb(BACKGROUND_RGB));
+    let Some(f) = Frame::new(cam) else {
+        return img;
+    };
+    let bowls: Vec<BowlGeom> = scene
+        .bowls
+        .iter()
+        .map(|b| {
+            let parts: Vec<(Pose, SharedShape)> = bowl_parts(b).iter().map(|p| p.parry()).collect();
+            let mut aabb = Aabb::new_invalid();
+            for (pose, s) in &parts {
+                aabb.merge(&s.compute_aabb(pose));
+            }
+            let c = b.kind.color.rgb();
+            BowlGeom {
+                aabb,
+                parts,
+                albedo: [c[0] as f64, c[1] as f64, c[2] as f64],
+            }
+        })
+        .collect();
+    let light = Vector3::from(cam.light_dir)
+        .try_normalize(1e-12)
+        .unwrap_or_else(Vector3::z);
+    let ambient = if cam.ambient.is_finite() {
+        cam.ambient.clamp(0.0, 1.0)
+    } else {
+        0.35
+    };
+    let table = [TABLE_RGB[0] as f64, TABLE_RGB[1] as f64, TABLE_RGB[2] as f64];
+    let origin = Vector::new(f.eye.x as f32, f.eye.y as f32, f.eye.z as f32);
+    let shade = |albedo: &[f64; 3], n: Vector3<f64>| -> Rgb<u8> {
+        let k = ambient + (1.0 - ambient) * n.dot(&light).max(0.0);
+        Rgb(std::array::from_fn(|i| (albedo[i] * k).round().clamp(0.0, 255.0) as u8))
+    };
+    for j in 0..cam.height {
+        let y = 1.0 - 2.0 * (j as f64 + 0.5) / f.h;
+        for i in 0..cam.width {
+            let x = 2.0 * (i as f64 + 0.5) / f.w - 1.0;
+            let d = (f.fwd + f.right * (x * f.tan_x) + f.up * (y * f.tan_y)).normalize();
+            let ray = Ray::new(origin, Vector::new(d.x as f32, d.y as f32, d.z as f32));
+            let mut best = f32::MAX;
+            let mut hit: Option<(usize, Vector)> = None;
+            for (bi, b) in bowls.iter().enumerate() {
+                if b.aabb.cast_local_ray(&ray, best, true).is_none() {
+                    continue;
+                }
+                for (pose, s) in &b.parts {
+                    if let Some(h) = s.cast_ray_and_get_normal(pose, &ray, best, true) {
+                        best = h.time_of_impact;
+                        hit = Some((bi, h.normal));
+                    }
+                }
+            }
+            // The table top is the plane z = 0.
+            let px = if let Some((bi, n)) = hit {
+                let mut n = Vector3::new(n.x as f64, n.y as f64, n.z as f64);
+                if n.dot(&d) > 0.0 {
+                    n = -n;
+                }
+                shade(&bowls[bi].albedo, n)
+            } else if d.z < 0.0 {
+                let t = -f.eye.z / d.z;
+                let p = f.eye + d * t;
+                if p.x >= TABLE_X.0 && p.x <= TABLE_X.1 && p.y >= TABLE_Y.0 && p.y <= TABLE_Y.1 {
+                    shade(&table, Vector3::z())
+                } else {
+                    Rgb(BACKGROUND_RGB)
+                }
+            } else {
+                Rgb(BACKGROUND_RGB)
+            };
+            img.put_pixel(i, j, px);
+        }
+    }
+    img
+}
+
+/// Marker styles for [`draw_marker`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Marker {
+    /// An `×` with arms of the given half-size.
+    Cross,
+    /// A circle outline.
+    Ring,
+    /// A filled disc.
+    Dot,
+}
+
+/// Draws a marker of `size` pixels (half-size / radius) centred at `at` (as returned by
+/// [`project`]); parts outside the image are clipped.
+pub fn draw_marker(img: &mut RgbImage, at: (f32, f32), marker: Marker, size: f32, color: [u8; 3]) {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    if !(at.0.is_finite() && at.1.is_finite() && size.is_finite()) {
+        return;
+    }
+    let r = size.clamp(0.0, 4096.0);
+    let (cx, cy) = (at.0 - 0.5, at.1 - 0.5);
+    let (x0, x1) = ((cx - r - 1.0).floor() as i64, (cx + r + 1.0).ceil() as i64);
+    let (y0, y1) = ((cy - r - 1.0).floor() as i64, (cy + r + 1.0).ceil() as i64);
+    for y in y0.max(0)..=y1.min(h - 1) {
+        for x in x0.max(0)..=x1.min(w - 1) {
+            let (dx, dy) = (x as f32 - cx, y as f32 - cy);
+            let on = match marker {
+                Marker::Cross => {
+                    dx.abs() <= r && ((dx - dy).abs() <= 0.75 || (dx + dy).abs() <= 0.75)
+                }
+                Marker::Ring => ((dx * dx + dy * dy).sqrt() - r).abs() <= 0.75,
+                Marker::Dot => dx * dx + dy * dy <= r * r,
+            };
+            if on {
+                img.put_pixel(x as u32, y as u32, Rgb(color));
+            }
+        }
+    }
+}
+
+/// Projects `p` and draws a marker there if it is in view; returns whether it was drawn.
+pub fn mark_point(img: &mut RgbImage, cam: &CameraConfig, p: [f64; 3], marker: Marker, size: f32, color: [u8; 3]) -> bool {
+    match project(cam, p) {
+        Some(at) => {
+            draw_marker(img, at, marker, size, color);
+            true
+        }
+        None => false,
+    }
+}
+
+/// Pixel footprint of a bowl edge length `edge` at table level at the image centre.
+pub fn pixels_per_metre(cam: &CameraConfig) -> Option<f64> {
+    let f = Frame::new(cam)?;
+    let centre = Point3::from(cam.look_at);
+    let dist = (centre.coords - f.eye).norm();
+    Some(f.h / (2.0 * dist * f.tan_y))
+}
+
+/// The image as `H × W × 3` bytes, row-major (what `RgbImage::into_raw` gives).
+pub fn to_hwc(img: &RgbImage) -> Vec<u8> {
+    img.as_raw().clone()
+}
+
+/// Writes the image as PNG.
+pub fn save_png(img: &RgbImage, path: &Path) -> Result<(), SimError> {
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| SimError::Image {
+            file: path.to_path_buf(),
+            message: e.to_string(),
+        })
+}
