@@ -1,1 +1,11 @@
-//! Batched, differentiable discrete DMPs (placeholder, filled by the DMP work).
+#![doc = include_str!("../README.md")]
+
+mod config;
+mod dmp;
+mod error;
+mod kernel;
+mod operator;
+
+pub use config::DmpConfig;
+pub use dmp::{Dmp, DmpParams, Rollout};
+pub use error::{DmpError, Result};

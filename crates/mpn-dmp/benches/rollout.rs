@@ -1,0 +1,69 @@
+//! Criterion benches: operator rollout forward and forward+backward, swept over batch and
+//! steps (7 DOFs, 25 basis functions), plus the step-wise reference at one size.
+
+use candle_core::{DType, Device, Tensor, Var};
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use mpn_dmp::{Dmp, DmpConfig, DmpParams};
+
+/// Seeded parameters (a fixed LCG: no global RNG state).
+fn params(b: usize, d: usize, k: usize) -> (Var, Var, Var) {
+    let mut s = 0x5eed_u64;
+    let mut next = |n: usize, scale: f32| {
+        let v: Vec<f32> = (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+                ((s >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * scale
+            })
+            .collect();
+        v
+    };
+    let dev = Device::Cpu;
+    let y0 = Var::from_vec(next(b * d, 2.0), (b, d), &dev).unwrap();
+    let g = Var::from_vec(next(b * d, 2.0), (b, d), &dev).unwrap();
+    let w = Var::from_vec(next(b * d * k, 200.0), (b, d, k), &dev).unwrap();
+    (y0, g, w)
+}
+
+fn bench(c: &mut Criterion) {
+    let (d, k) = (7, 25);
+    let mut group = c.benchmark_group("rollout");
+    for &steps in &[100usize, 400] {
+        for &b in &[1usize, 16, 64, 256] {
+            let mut dmp = Dmp::new(
+                DmpConfig::new(d, k, steps, 1.0 / steps as f64),
+                &Device::Cpu,
+                DType::F32,
+            )
+            .unwrap();
+            dmp.set_check_finite(false);
+            let (y0, g, w) = params(b, d, k);
+            let p = DmpParams::new(
+                y0.as_tensor().clone(),
+                g.as_tensor().clone(),
+                w.as_tensor().clone(),
+            );
+            let target = Tensor::zeros((b, steps, d), DType::F32, &Device::Cpu).unwrap();
+            let id = format!("b{b}_t{steps}");
+            group.bench_function(BenchmarkId::new("forward", &id), |bench| {
+                bench.iter(|| dmp.rollout(&p).unwrap())
+            });
+            group.bench_function(BenchmarkId::new("forward_backward", &id), |bench| {
+                bench.iter(|| {
+                    let y = dmp.rollout(&p).unwrap();
+                    let loss = (y - &target).unwrap().sqr().unwrap().mean_all().unwrap();
+                    loss.backward().unwrap()
+                })
+            });
+            if b == 256 && steps == 400 {
+                group.sample_size(10);
+                group.bench_function(BenchmarkId::new("stepwise_forward", &id), |bench| {
+                    bench.iter(|| dmp.rollout_stepwise(&p).unwrap())
+                });
+            }
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
