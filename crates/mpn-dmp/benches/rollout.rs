@@ -3,7 +3,7 @@
 
 use candle_core::{DType, Device, Tensor, Var};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use mpn_dmp::{Dmp, DmpConfig, DmpParams};
+use mpn_dmp::{trajectory_mse, Dmp, DmpConfig, DmpParams};
 
 /// Seeded parameters (a fixed LCG: no global RNG state).
 fn params(b: usize, d: usize, k: usize) -> (Var, Var, Var) {
@@ -50,7 +50,7 @@ fn bench(c: &mut Criterion) {
             group.bench_function(BenchmarkId::new("forward_backward", &id), |bench| {
                 bench.iter(|| {
                     let y = dmp.rollout(&p).unwrap();
-                    let loss = (y - &target).unwrap().sqr().unwrap().mean_all().unwrap();
+                    let loss = trajectory_mse(&y, &target, None).unwrap();
                     loss.backward().unwrap()
                 })
             });
@@ -65,5 +65,9 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
-criterion_main!(benches);
+#[allow(missing_docs)]
+mod harness {
+    use super::*;
+    criterion_group!(benches, bench);
+}
+criterion_main!(harness::benches);

@@ -1,5 +1,6 @@
-//! Times the operator rollout at 256 × 7 × 25 × 400 (forward, forward+backward) and the
-//! step-wise integrator; prints medians over repeated runs after warm-up.
+//! Times the operator rollout at 256 × 7 × 25 × 400 (forward; forward + trajectory-MSE loss +
+//! backward to y0, g and w) and the step-wise integrator; prints medians over repeated runs
+//! after warm-up.
 //!
 //! `cargo run --release -p mpn-dmp --example bench -- --json`
 
@@ -8,7 +9,7 @@ use std::time::Instant;
 use anyhow::Result;
 use candle_core::{DType, Device, Tensor, Var};
 use clap::Parser;
-use mpn_dmp::{Dmp, DmpConfig, DmpParams};
+use mpn_dmp::{trajectory_mse, Dmp, DmpConfig, DmpParams};
 
 #[derive(Parser)]
 #[command(about = "Benchmark mpn-dmp rollouts (median of repeated runs)")]
@@ -32,6 +33,10 @@ struct Args {
     #[arg(long, default_value_t = 50)]
     runs: usize,
 }
+
+/// Tensor buffers are allocated and freed every step; mimalloc keeps the pages mapped.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn median_ms(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     for _ in 0..5 {
@@ -75,7 +80,7 @@ fn main() -> Result<()> {
     })?;
     let forward_backward = median_ms(a.runs, || {
         let y = dmp.rollout(&p)?;
-        let loss = (y - &target)?.sqr()?.mean_all()?;
+        let loss = trajectory_mse(&y, &target, None)?;
         let grads = loss.backward()?;
         anyhow::ensure!(
             grads.get(w.as_tensor()).is_some(),

@@ -4,8 +4,10 @@ mod config;
 mod dmp;
 mod error;
 mod kernel;
+mod loss;
 mod operator;
 
 pub use config::DmpConfig;
 pub use dmp::{Dmp, DmpParams, Rollout};
 pub use error::{DmpError, Result};
+pub use loss::trajectory_mse;

@@ -2,6 +2,7 @@
 
 mod bad_input;
 mod gradients;
+mod loss;
 mod properties;
 mod reference;
 
