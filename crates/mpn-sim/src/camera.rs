@@ -155,11 +155,17 @@ pub fn render(scene: &Scene, cam: &CameraConfig) -> RgbImage {
     } else {
         0.35
     };
-    let table = [TABLE_RGB[0] as f64, TABLE_RGB[1] as f64, TABLE_RGB[2] as f64];
+    let table = [
+        TABLE_RGB[0] as f64,
+        TABLE_RGB[1] as f64,
+        TABLE_RGB[2] as f64,
+    ];
     let origin = Vector::new(f.eye.x as f32, f.eye.y as f32, f.eye.z as f32);
     let shade = |albedo: &[f64; 3], n: Vector3<f64>| -> Rgb<u8> {
         let k = ambient + (1.0 - ambient) * n.dot(&light).max(0.0);
-        Rgb(std::array::from_fn(|i| (albedo[i] * k).round().clamp(0.0, 255.0) as u8))
+        Rgb(std::array::from_fn(|i| {
+            (albedo[i] * k).round().clamp(0.0, 255.0) as u8
+        }))
     };
     for j in 0..cam.height {
         let y = 1.0 - 2.0 * (j as f64 + 0.5) / f.h;
@@ -244,7 +250,14 @@ pub fn draw_marker(img: &mut RgbImage, at: (f32, f32), marker: Marker, size: f32
 }
 
 /// Projects `p` and draws a marker there if it is in view; returns whether it was drawn.
-pub fn mark_point(img: &mut RgbImage, cam: &CameraConfig, p: [f64; 3], marker: Marker, size: f32, color: [u8; 3]) -> bool {
+pub fn mark_point(
+    img: &mut RgbImage,
+    cam: &CameraConfig,
+    p: [f64; 3],
+    marker: Marker,
+    size: f32,
+    color: [u8; 3],
+) -> bool {
     match project(cam, p) {
         Some(at) => {
             draw_marker(img, at, marker, size, color);

@@ -82,7 +82,12 @@ fn check_jump(a: &[f64; 6], b: &[f64; 6], limit: f64, waypoint: &str) -> Result<
     Ok(())
 }
 
-fn solve(robot: &Robot, target: &Isometry3<f64>, seed: &[f64; 6], what: &str) -> Result<[f64; 6], SimError> {
+fn solve(
+    robot: &Robot,
+    target: &Isometry3<f64>,
+    seed: &[f64; 6],
+    what: &str,
+) -> Result<[f64; 6], SimError> {
     robot
         .ik_local(target, seed)
         .or_else(|_| robot.ik(target, seed))
@@ -101,7 +106,11 @@ fn solve(robot: &Robot, target: &Isometry3<f64>, seed: &[f64; 6], what: &str) ->
 }
 
 /// The waypoints of a demonstration in joint space: start, approach, release, retreat.
-pub fn demo_waypoints(robot: &Robot, scene: &Scene, cfg: &DemoConfig) -> Result<[[f64; 6]; 4], SimError> {
+pub fn demo_waypoints(
+    robot: &Robot,
+    scene: &Scene,
+    cfg: &DemoConfig,
+) -> Result<[[f64; 6]; 4], SimError> {
     let q0 = scene.start_joints;
     if !robot.within_limits(&q0, 0.0) {
         return Err(SimError::InvalidArgument {
@@ -109,14 +118,26 @@ pub fn demo_waypoints(robot: &Robot, scene: &Scene, cfg: &DemoConfig) -> Result<
             message: format!("{q0:?} is outside the joint limits"),
         });
     }
-    let b = scene.bowls.get(scene.target).ok_or_else(|| SimError::InvalidArgument {
-        what: "scene.target",
-        message: format!("index {} but the scene has {} bowls", scene.target, scene.bowls.len()),
-    })?;
+    let b = scene
+        .bowls
+        .get(scene.target)
+        .ok_or_else(|| SimError::InvalidArgument {
+            what: "scene.target",
+            message: format!(
+                "index {} but the scene has {} bowls",
+                scene.target,
+                scene.bowls.len()
+            ),
+        })?;
     let rot = tool_down(grasp_yaw(b.x, b.y));
     let at = |z: f64| Isometry3::from_parts(Translation3::new(b.x, b.y, z), rot);
     let z_release = b.height() + cfg.release_clearance;
-    let qa = solve(robot, &at(cfg.approach_height.max(z_release)), &q0, "approach above target bowl")?;
+    let qa = solve(
+        robot,
+        &at(cfg.approach_height.max(z_release)),
+        &q0,
+        "approach above target bowl",
+    )?;
     check_jump(&q0, &qa, MAX_APPROACH_JUMP, "approach")?;
     let qb = solve(robot, &at(z_release), &qa, "release above target bowl")?;
     check_jump(&qa, &qb, MAX_STEP_JUMP, "release")?;
@@ -131,11 +152,19 @@ pub fn demo_waypoints(robot: &Robot, scene: &Scene, cfg: &DemoConfig) -> Result<
 /// Waypoints are solved by IK seeded from the previous one (same branch; a jump larger
 /// than 2 rad on the approach or 1 rad later is an error) and joined by minimum-jerk
 /// joint-space segments; the result is sampled at `cfg.steps` instants `k * cfg.dt`.
-pub fn demonstrate(robot: &Robot, scene: &Scene, cfg: &DemoConfig) -> Result<Demonstration, SimError> {
+pub fn demonstrate(
+    robot: &Robot,
+    scene: &Scene,
+    cfg: &DemoConfig,
+) -> Result<Demonstration, SimError> {
     if cfg.steps < 10 || cfg.steps > crate::physics::MAX_TRAJECTORY_STEPS {
         return Err(SimError::InvalidArgument {
             what: "cfg.steps",
-            message: format!("{} is outside 10..={}", cfg.steps, crate::physics::MAX_TRAJECTORY_STEPS),
+            message: format!(
+                "{} is outside 10..={}",
+                cfg.steps,
+                crate::physics::MAX_TRAJECTORY_STEPS
+            ),
         });
     }
     if !(cfg.dt.is_finite() && cfg.dt >= DT_RANGE.0 && cfg.dt <= DT_RANGE.1) {
@@ -157,7 +186,9 @@ pub fn demonstrate(robot: &Robot, scene: &Scene, cfg: &DemoConfig) -> Result<Dem
     for i in 0..4 {
         bounds[i + 1] = bounds[i] + cfg.phases[i] * total;
     }
-    let lerp = |a: &[f64; 6], b: &[f64; 6], s: f64| -> [f64; 6] { std::array::from_fn(|i| a[i] + (b[i] - a[i]) * s) };
+    let lerp = |a: &[f64; 6], b: &[f64; 6], s: f64| -> [f64; 6] {
+        std::array::from_fn(|i| a[i] + (b[i] - a[i]) * s)
+    };
     let phase = |t: f64, i: usize| min_jerk((t - bounds[i]) / (bounds[i + 1] - bounds[i]));
     let joints = (0..cfg.steps)
         .map(|k| {

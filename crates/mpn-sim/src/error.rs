@@ -72,7 +72,9 @@ pub enum SimError {
     },
     /// The demonstrator produced joint solutions that jump between IK branches (a wrist or
     /// elbow flip), which would make the demonstration discontinuous.
-    #[error("demonstration is discontinuous at {waypoint}: joint {joint} jumps by {jump_rad:.3} rad")]
+    #[error(
+        "demonstration is discontinuous at {waypoint}: joint {joint} jumps by {jump_rad:.3} rad"
+    )]
     Discontinuous {
         /// The waypoint whose solution jumped.
         waypoint: String,

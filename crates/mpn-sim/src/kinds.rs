@@ -260,7 +260,10 @@ mod tests {
         assert_eq!(s, r#"{"size":"large","shape":"square","color":"pink"}"#);
         let back: BowlKind = serde_json::from_str(&s).unwrap();
         assert_eq!(back, k);
-        assert_eq!(serde_json::to_string(&Condition::Color).unwrap(), "\"color\"");
+        assert_eq!(
+            serde_json::to_string(&Condition::Color).unwrap(),
+            "\"color\""
+        );
     }
 
     #[test]

@@ -3,8 +3,8 @@
 
 use nalgebra::{Isometry3, Vector3};
 use rapier3d::prelude::{
-    ColliderBuilder, Group, InteractionGroups, InteractionTestMode, PhysicsWorld,
-    RigidBodyBuilder, RigidBodyHandle, SharedShape,
+    ColliderBuilder, Group, InteractionGroups, InteractionTestMode, PhysicsWorld, RigidBodyBuilder,
+    RigidBodyHandle, SharedShape,
 };
 use serde::{Deserialize, Serialize};
 
@@ -149,7 +149,13 @@ pub struct Outcome {
     pub failure: Option<Failure>,
 }
 
-fn outcome(scene: &Scene, landing: [f64; 3], failure: Option<Failure>, t_rest: f64, release: Option<f64>) -> Outcome {
+fn outcome(
+    scene: &Scene,
+    landing: [f64; 3],
+    failure: Option<Failure>,
+    t_rest: f64,
+    release: Option<f64>,
+) -> Outcome {
     let tb = scene.bowls.get(scene.target);
     let target_error_cm = match tb {
         Some(b) => 100.0 * (landing[0] - b.x).hypot(landing[1] - b.y),
@@ -198,7 +204,11 @@ pub fn validate_trajectory(robot: &Robot, traj: &[[f32; 7]], dt: f64) -> Result<
         for (joint, (v, (lo, hi))) in row.iter().zip(limits).enumerate() {
             let v = *v as f64;
             if v < lo - JOINT_LIMIT_SLACK || v > hi + JOINT_LIMIT_SLACK {
-                return Err(Failure::JointLimitExceeded { step, joint, value: v });
+                return Err(Failure::JointLimitExceeded {
+                    step,
+                    joint,
+                    value: v,
+                });
             }
         }
     }
@@ -228,7 +238,13 @@ pub fn execute(robot: &Robot, scene: &Scene, traj: &[[f32; 7]], dt: f64) -> Outc
 
 /// [`execute`] for a flat row-major buffer of `channels` values per sample; anything but 7
 /// channels fails with [`Failure::WrongChannels`].
-pub fn execute_flat(robot: &Robot, scene: &Scene, data: &[f32], channels: usize, dt: f64) -> Outcome {
+pub fn execute_flat(
+    robot: &Robot,
+    scene: &Scene,
+    data: &[f32],
+    channels: usize,
+    dt: f64,
+) -> Outcome {
     if channels != 7 || data.len() % 7 != 0 {
         let start = robot.fk(&scene.start_joints).translation.vector;
         return outcome(
@@ -297,18 +313,17 @@ impl<'a> World<'a> {
                 .restitution(RESTITUTION as f32)
                 .collision_groups(groups(ENV, CUBE))
         };
-        let (tx, ty) = (
-            (TABLE_X.1 - TABLE_X.0) / 2.0,
-            (TABLE_Y.1 - TABLE_Y.0) / 2.0,
-        );
+        let (tx, ty) = ((TABLE_X.1 - TABLE_X.0) / 2.0, (TABLE_Y.1 - TABLE_Y.0) / 2.0);
         phys.insert_collider(
-            env(ColliderBuilder::cuboid(tx as f32, ty as f32, 0.05).translation(
-                rapier3d::math::Vector::new(
-                    ((TABLE_X.0 + TABLE_X.1) / 2.0) as f32,
-                    ((TABLE_Y.0 + TABLE_Y.1) / 2.0) as f32,
-                    -0.05,
+            env(
+                ColliderBuilder::cuboid(tx as f32, ty as f32, 0.05).translation(
+                    rapier3d::math::Vector::new(
+                        ((TABLE_X.0 + TABLE_X.1) / 2.0) as f32,
+                        ((TABLE_Y.0 + TABLE_Y.1) / 2.0) as f32,
+                        -0.05,
+                    ),
                 ),
-            )),
+            ),
             None,
         );
         for b in &scene.bowls {
@@ -325,7 +340,8 @@ impl<'a> World<'a> {
                 links.push(None);
                 continue;
             }
-            let body = phys.insert_body(RigidBodyBuilder::kinematic_position_based().pose(pose(lp)));
+            let body =
+                phys.insert_body(RigidBodyBuilder::kinematic_position_based().pose(pose(lp)));
             for (local, shape) in robot.link_colliders(i) {
                 let (s, fix) = link_shape(shape);
                 phys.insert_collider(
@@ -366,15 +382,27 @@ impl<'a> World<'a> {
     pub fn execute(mut self, traj: &[[f32; 7]], dt: f64) -> Outcome {
         let robot = self.robot;
         let scene = self.scene;
-        let start = robot.fk(&robot.clamp(&scene.start_joints)).translation.vector;
+        let start = robot
+            .fk(&robot.clamp(&scene.start_joints))
+            .translation
+            .vector;
         let start = [start.x, start.y, start.z];
         if let Err(f) = validate_trajectory(robot, traj, dt) {
             return outcome(scene, start, Some(f), 0.0, None);
         }
         let Some(r) = traj.iter().position(|row| row[6] < RELEASE_THRESHOLD) else {
-            let last = robot.fk(&joints_of(&traj[traj.len() - 1])).translation.vector;
+            let last = robot
+                .fk(&joints_of(&traj[traj.len() - 1]))
+                .translation
+                .vector;
             let t_end = (traj.len() - 1) as f64 * dt;
-            return outcome(scene, [last.x, last.y, last.z], Some(Failure::NeverReleased), t_end, None);
+            return outcome(
+                scene,
+                [last.x, last.y, last.z],
+                Some(Failure::NeverReleased),
+                t_end,
+                None,
+            );
         };
         let t_release = r as f64 * dt;
         // Arm state at time t (seconds from the first sample).
@@ -384,9 +412,7 @@ impl<'a> World<'a> {
             let k = (s.floor() as usize).min(n - 1);
             let k1 = (k + 1).min(n - 1);
             let a = (s - k as f64).clamp(0.0, 1.0);
-            let q = std::array::from_fn(|i| {
-                traj[k][i] as f64 * (1.0 - a) + traj[k1][i] as f64 * a
-            });
+            let q = std::array::from_fn(|i| traj[k][i] as f64 * (1.0 - a) + traj[k1][i] as f64 * a);
             let g = traj[k][6] as f64 * (1.0 - a) + traj[k1][6] as f64 * a;
             (q, g)
         };
@@ -408,8 +434,16 @@ impl<'a> World<'a> {
         let cube = self.phys.insert_body(
             RigidBodyBuilder::dynamic()
                 .pose(pose(&x_r))
-                .linvel(rapier3d::math::Vector::new(lin.x as f32, lin.y as f32, lin.z as f32))
-                .angvel(rapier3d::math::Vector::new(ang.x as f32, ang.y as f32, ang.z as f32))
+                .linvel(rapier3d::math::Vector::new(
+                    lin.x as f32,
+                    lin.y as f32,
+                    lin.z as f32,
+                ))
+                .angvel(rapier3d::math::Vector::new(
+                    ang.x as f32,
+                    ang.y as f32,
+                    ang.z as f32,
+                ))
                 .ccd_enabled(true),
         );
         self.phys.insert_collider(
@@ -435,7 +469,13 @@ impl<'a> World<'a> {
             let v = body.linvel();
             let w = body.angvel();
             if !(p.iter().all(|x| x.is_finite()) && v.is_finite() && w.is_finite()) {
-                return outcome(scene, last, Some(Failure::PhysicsDiverged), t, Some(t_release));
+                return outcome(
+                    scene,
+                    last,
+                    Some(Failure::PhysicsDiverged),
+                    t,
+                    Some(t_release),
+                );
             }
             last = p;
             let off_x = p[0] < TABLE_X.0 || p[0] > TABLE_X.1;
@@ -444,7 +484,8 @@ impl<'a> World<'a> {
                 return outcome(scene, p, Some(Failure::FellOffTable), t, Some(t_release));
             }
             let resting = body.is_sleeping()
-                || ((v.length() as f64) < REST_LINEAR_SPEED && (w.length() as f64) < REST_ANGULAR_SPEED);
+                || ((v.length() as f64) < REST_LINEAR_SPEED
+                    && (w.length() as f64) < REST_ANGULAR_SPEED);
             if resting {
                 let since = *rest_since.get_or_insert(t);
                 if t - since >= REST_DURATION {

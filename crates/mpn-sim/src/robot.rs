@@ -4,9 +4,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use nalgebra::{
-    Isometry3, Matrix6, Translation3, Unit, UnitQuaternion, Vector3, Vector6,
-};
+use nalgebra::{Isometry3, Matrix6, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -22,10 +20,13 @@ const EMBEDDED_NAME: &str = "<embedded assets/robots/ur5.urdf>";
 /// The link whose frame is the tool centre point (TCP).
 pub const TCP_LINK: &str = "tcp";
 
-/// Home configuration of the UR5 (radians): tool pointing straight down, TCP at about
-/// `(0.40, 0.11, 0.33)` m in the base frame, elbow up, above the front of the placement region.
-/// Start states are sampled around it (see [`crate::START_JOINT_NOISE`]).
-pub const HOME_JOINTS: [f64; 6] = [-0.245, -1.686, 1.773, -1.658, -1.571, -0.245];
+/// Home configuration of the UR5 (radians): tool pointing straight down with the fingers
+/// along −y, TCP at (0.45, 0.00, 0.33) m in the base frame, elbow up, above the middle of
+/// the placement region. Start states are sampled around it (see
+/// [`crate::START_JOINT_NOISE`]).
+pub const HOME_JOINTS: [f64; 6] = [
+    -0.244999, -1.686012, 1.772905, -1.657690, -1.570796, -0.244999,
+];
 
 /// IK succeeds when the TCP position error is below this, metres.
 pub const IK_POSITION_TOLERANCE: f64 = 1e-4;
@@ -265,11 +266,7 @@ impl Robot {
 
     /// Like [`Robot::ik`] but only from `seed` (no restarts): the solution stays on the seed's
     /// branch, which is what continuous trajectories need.
-    pub fn ik_local(
-        &self,
-        target: &Isometry3<f64>,
-        seed: &[f64; 6],
-    ) -> Result<[f64; 6], SimError> {
+    pub fn ik_local(&self, target: &Isometry3<f64>, seed: &[f64; 6]) -> Result<[f64; 6], SimError> {
         self.solve(target, seed, 0)
     }
 
@@ -442,7 +439,16 @@ impl Robot {
 
 /// Pulls an element name out of a parser message, falling back to `robot`.
 fn guess_element(message: &str) -> String {
-    for key in ["link", "joint", "origin", "axis", "limit", "geometry", "collision", "visual"] {
+    for key in [
+        "link",
+        "joint",
+        "origin",
+        "axis",
+        "limit",
+        "geometry",
+        "collision",
+        "visual",
+    ] {
         if message.contains(&format!("`{key}`")) || message.contains(&format!("<{key}")) {
             return key.to_string();
         }
@@ -459,7 +465,10 @@ fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
     let mut link_idx: HashMap<&str, usize> = HashMap::new();
     for (i, l) in urdf.links.iter().enumerate() {
         if link_idx.insert(l.name.as_str(), i).is_some() {
-            return Err(err(format!("link `{}`", l.name), "duplicate link name".into()));
+            return Err(err(
+                format!("link `{}`", l.name),
+                "duplicate link name".into(),
+            ));
         }
     }
     if urdf.links.is_empty() {
@@ -481,7 +490,10 @@ fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
             ));
         }
         if !finite(&j.origin.xyz.0) || !finite(&j.origin.rpy.0) {
-            return Err(err(format!("joint `{}` <origin>", j.name), "non-finite value".into()));
+            return Err(err(
+                format!("joint `{}` <origin>", j.name),
+                "non-finite value".into(),
+            ));
         }
         if !finite(&j.axis.xyz.0) || Vector3::from(j.axis.xyz.0).norm() < 1e-9 {
             return Err(err(
@@ -547,7 +559,10 @@ fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
             urdf_rs::JointType::Fixed => acc *= origin,
             urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                 if joints.len() == 6 {
-                    return Err(err(el(), "more than six revolute joints on the arm chain".into()));
+                    return Err(err(
+                        el(),
+                        "more than six revolute joints on the arm chain".into(),
+                    ));
                 }
                 let (lower, upper) = if j.joint_type == urdf_rs::JointType::Continuous {
                     (f64::NEG_INFINITY, f64::INFINITY)
@@ -698,7 +713,10 @@ fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
                 LinkShape::Sphere { radius } => vec![*radius],
             };
             if !dims.iter().all(|d| d.is_finite() && *d > 0.0) {
-                return Err(err(el(), "geometry dimensions must be finite and positive".into()));
+                return Err(err(
+                    el(),
+                    "geometry dimensions must be finite and positive".into(),
+                ));
             }
             colliders.push((pose_of(&c.origin), shape));
         }
@@ -770,16 +788,27 @@ mod tests {
     #[test]
     fn errors_name_file_and_element() {
         let bad = UR5_URDF.replace("<parent link=\"forearm_link\"/>", "<parent link=\"nope\"/>");
-        let e = Robot::from_urdf_str(&bad, "x.urdf").unwrap_err().to_string();
-        assert!(e.contains("x.urdf") && e.contains("wrist_1_joint") && e.contains("nope"), "{e}");
-        let e = Robot::from_urdf_str("<robot><link", "y.urdf").unwrap_err().to_string();
+        let e = Robot::from_urdf_str(&bad, "x.urdf")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("x.urdf") && e.contains("wrist_1_joint") && e.contains("nope"),
+            "{e}"
+        );
+        let e = Robot::from_urdf_str("<robot><link", "y.urdf")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("y.urdf"), "{e}");
         let e = Robot::from_urdf_file(Path::new("/definitely/missing.urdf"))
             .unwrap_err()
             .to_string();
         assert!(e.contains("/definitely/missing.urdf"), "{e}");
-        let no_tcp = UR5_URDF.replace("name=\"tcp\"", "name=\"tool\"").replace("link=\"tcp\"", "link=\"tool\"");
-        let e = Robot::from_urdf_str(&no_tcp, "z.urdf").unwrap_err().to_string();
+        let no_tcp = UR5_URDF
+            .replace("name=\"tcp\"", "name=\"tool\"")
+            .replace("link=\"tcp\"", "link=\"tool\"");
+        let e = Robot::from_urdf_str(&no_tcp, "z.urdf")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("z.urdf") && e.contains("tcp"), "{e}");
     }
 }

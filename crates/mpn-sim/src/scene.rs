@@ -74,28 +74,78 @@ impl Bowl {
     }
 
     /// Distance between the plan-view footprints of two bowls (0 when they overlap), metres.
+    /// Exact, in f64: round footprints are discs of diameter `edge`, square ones squares of
+    /// side `edge` rotated by `yaw`.
     pub fn footprint_distance(&self, other: &Bowl) -> f64 {
-        let (p1, s1) = footprint(self);
-        let (p2, s2) = footprint(other);
-        parry3d::query::distance(&p1, s1.as_ref(), &p2, s2.as_ref())
-            .map(|d| d.distance as f64)
-            .unwrap_or(0.0)
+        match (self.kind.shape, other.kind.shape) {
+            (Shape::Round, Shape::Round) => ((self.x - other.x).hypot(self.y - other.y)
+                - (self.edge() + other.edge()) / 2.0)
+                .max(0.0),
+            (Shape::Square, Shape::Round) => {
+                (polygon_point_distance(&self.corners(), [other.x, other.y]) - other.edge() / 2.0)
+                    .max(0.0)
+            }
+            (Shape::Round, Shape::Square) => other.footprint_distance(self),
+            (Shape::Square, Shape::Square) => polygon_distance(&self.corners(), &other.corners()),
+        }
+    }
+
+    /// Corners of the square footprint (counter-clockwise).
+    fn corners(&self) -> [[f64; 2]; 4] {
+        let r = self.edge() / 2.0;
+        let (s, c) = self.yaw.sin_cos();
+        [[r, r], [-r, r], [-r, -r], [r, -r]]
+            .map(|[u, v]| [self.x + c * u - s * v, self.y + s * u + c * v])
     }
 }
 
-fn footprint(b: &Bowl) -> (parry3d::math::Pose, Box<dyn parry3d::shape::Shape>) {
-    let r = (b.edge() / 2.0) as f32;
-    let pose = crate::convert::pose(&b.pose());
-    match b.kind.shape {
-        Shape::Square => (
-            pose,
-            Box::new(parry3d::shape::Cuboid::new(parry3d::math::Vector::new(r, r, 0.01))),
-        ),
-        Shape::Round => (
-            crate::convert::pose(&(b.pose() * crate::convert::y_to_z())),
-            Box::new(parry3d::shape::Cylinder::new(0.01, r)),
-        ),
+fn segment_point_distance(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
+}
+
+/// Whether `p` is inside the convex counter-clockwise polygon.
+fn polygon_contains(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
+    (0..poly.len()).all(|i| {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= 0.0
+    })
+}
+
+/// Distance from a point to a convex polygon (0 inside).
+fn polygon_point_distance(poly: &[[f64; 2]], p: [f64; 2]) -> f64 {
+    if polygon_contains(poly, p) {
+        return 0.0;
     }
+    (0..poly.len())
+        .map(|i| segment_point_distance(poly[i], poly[(i + 1) % poly.len()], p))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Distance between two convex counter-clockwise polygons (0 when they overlap): if no
+/// edge of either separates them they overlap; otherwise the closest pair involves a
+/// vertex of one and an edge of the other.
+fn polygon_distance(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+    let separated = |p: &[[f64; 2]], q: &[[f64; 2]]| {
+        (0..p.len()).any(|i| {
+            let (s, e) = (p[i], p[(i + 1) % p.len()]);
+            let n = [e[1] - s[1], s[0] - e[0]]; // outward normal
+            q.iter()
+                .all(|v| (v[0] - s[0]) * n[0] + (v[1] - s[1]) * n[1] > 0.0)
+        })
+    };
+    if !separated(a, b) && !separated(b, a) {
+        return 0.0;
+    }
+    let ab = a.iter().map(|p| polygon_point_distance(b, *p));
+    let ba = b.iter().map(|p| polygon_point_distance(a, *p));
+    ab.chain(ba).fold(f64::INFINITY, f64::min)
 }
 
 /// A sampled scene.
@@ -198,7 +248,11 @@ pub fn condition_holds(kinds: &[BowlKind], target: usize, condition: Condition) 
     distinct && unique && twin
 }
 
-fn sample_kinds(rng: &mut ChaCha8Rng, n: usize, condition: Option<Condition>) -> (Vec<BowlKind>, usize) {
+fn sample_kinds(
+    rng: &mut ChaCha8Rng,
+    n: usize,
+    condition: Option<Condition>,
+) -> (Vec<BowlKind>, usize) {
     let mut kinds = Vec::with_capacity(n);
     match condition {
         None => {
@@ -216,10 +270,18 @@ fn sample_kinds(rng: &mut ChaCha8Rng, n: usize, condition: Option<Condition>) ->
                     twin.color = others[rng.random_range(0..others.len())];
                 }
                 Condition::Size => {
-                    twin.size = if t.size == Size::Small { Size::Large } else { Size::Small }
+                    twin.size = if t.size == Size::Small {
+                        Size::Large
+                    } else {
+                        Size::Small
+                    }
                 }
                 Condition::Shape => {
-                    twin.shape = if t.shape == Shape::Round { Shape::Square } else { Shape::Round }
+                    twin.shape = if t.shape == Shape::Round {
+                        Shape::Square
+                    } else {
+                        Shape::Round
+                    }
                 }
             }
             let mut pool: Vec<BowlKind> = BowlKind::ALL
@@ -262,7 +324,10 @@ fn place(rng: &mut ChaCha8Rng, kinds: &[BowlKind]) -> Option<Vec<Bowl>> {
                     Shape::Square => rng.random_range(0.0..std::f64::consts::FRAC_PI_2),
                 },
             };
-            if bowls.iter().all(|o| b.footprint_distance(o) >= MIN_BOWL_GAP) {
+            if bowls
+                .iter()
+                .all(|o| b.footprint_distance(o) >= MIN_BOWL_GAP)
+            {
                 ok = Some(b);
                 break;
             }
@@ -275,7 +340,9 @@ fn place(rng: &mut ChaCha8Rng, kinds: &[BowlKind]) -> Option<Vec<Bowl>> {
 }
 
 fn sample_start(rng: &mut ChaCha8Rng) -> [f64; 6] {
-    std::array::from_fn(|i| HOME_JOINTS[i] + rng.random_range(-START_JOINT_NOISE..=START_JOINT_NOISE))
+    std::array::from_fn(|i| {
+        HOME_JOINTS[i] + rng.random_range(-START_JOINT_NOISE..=START_JOINT_NOISE)
+    })
 }
 
 const PLACEMENT_ATTEMPTS: usize = 500;
@@ -332,13 +399,7 @@ pub fn sample_invalid_scene(seed: u64, spec: &SceneSpec) -> Result<(Scene, BowlK
     let near: Vec<BowlKind> = absent
         .iter()
         .copied()
-        .filter(|k| {
-            Condition::ALL
-                .iter()
-                .filter(|f| k.shares(t, **f))
-                .count()
-                == 2
-        })
+        .filter(|k| Condition::ALL.iter().filter(|f| k.shares(t, **f)).count() == 2)
         .collect();
     let pool = if near.is_empty() { &absent } else { &near };
     let kind = pool[rng.random_range(0..pool.len())];
@@ -369,10 +430,72 @@ mod tests {
     #[test]
     fn footprint_distance_round_round() {
         let k = BowlKind::new(Size::Large, Shape::Round, Color::Red);
-        let a = Bowl { kind: k, x: 0.0, y: 0.0, yaw: 0.0 };
-        let b = Bowl { kind: k, x: 0.3, y: 0.0, yaw: 0.0 };
+        let a = Bowl {
+            kind: k,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        let b = Bowl {
+            kind: k,
+            x: 0.3,
+            y: 0.0,
+            yaw: 0.0,
+        };
         assert!((a.footprint_distance(&b) - (0.3 - 0.175)).abs() < 1e-4);
-        let c = Bowl { kind: k, x: 0.1, y: 0.0, yaw: 0.0 };
+        let c = Bowl {
+            kind: k,
+            x: 0.1,
+            y: 0.0,
+            yaw: 0.0,
+        };
         assert!(a.footprint_distance(&c) < 1e-6);
+    }
+
+    #[test]
+    fn footprint_distance_squares_and_mixed() {
+        let sq = BowlKind::new(Size::Large, Shape::Square, Color::Red);
+        let rd = BowlKind::new(Size::Small, Shape::Round, Color::Red);
+        let a = Bowl {
+            kind: sq,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        let b = Bowl {
+            kind: sq,
+            x: 0.3,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        assert!((a.footprint_distance(&b) - 0.125).abs() < 1e-12);
+        // Rotated by 45°: the corner points at the other square, half-diagonal 0.1237.
+        let c = Bowl {
+            kind: sq,
+            x: 0.3,
+            y: 0.0,
+            yaw: std::f64::consts::FRAC_PI_4,
+        };
+        let want = 0.3 - 0.0875 - 0.0875 * std::f64::consts::SQRT_2;
+        assert!((a.footprint_distance(&c) - want).abs() < 1e-12);
+        assert!((c.footprint_distance(&a) - want).abs() < 1e-12);
+        // Corner to disc.
+        let d = Bowl {
+            kind: rd,
+            x: 0.2,
+            y: 0.2,
+            yaw: 0.0,
+        };
+        let want = (0.2f64 - 0.0875).hypot(0.2 - 0.0875) - 0.0625;
+        assert!((a.footprint_distance(&d) - want).abs() < 1e-12);
+        assert!((d.footprint_distance(&a) - want).abs() < 1e-12);
+        // Overlapping crossing squares without vertices inside each other.
+        let e = Bowl {
+            kind: sq,
+            x: 0.0,
+            y: 0.0,
+            yaw: std::f64::consts::FRAC_PI_4,
+        };
+        assert_eq!(a.footprint_distance(&e), 0.0);
     }
 }

@@ -1,1 +1,7 @@
-//! Integration tests of mpn-sim.
+//! Integration tests of mpn-sim (one binary, one module per area).
+
+mod camera;
+mod demo;
+mod hostile;
+mod kinematics;
+mod scenes;
