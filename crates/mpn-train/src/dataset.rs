@@ -1,0 +1,1 @@
+//! Dataset generation and reading (filled by the dataset work).

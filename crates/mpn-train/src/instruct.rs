@@ -1,0 +1,1 @@
+//! Task-specific instruction generator (filled by the dataset work).
