@@ -103,7 +103,7 @@ pub fn project(cam: &CameraConfig, p: [f64; 3]) -> Option<(f32, f32)> {
     let f = Frame::new(cam)?;
     let d = Vector3::from(p) - f.eye;
     let z = d.dot(&f.fwd);
-    if !(z > 1e-9) {
+    if z.is_nan() || z <= 1e-9 {
         return None;
     }
     let x = d.dot(&f.right) / z / f.tan_x;

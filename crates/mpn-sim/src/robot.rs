@@ -25,7 +25,12 @@ pub const TCP_LINK: &str = "tcp";
 /// the placement region. Start states are sampled around it (see
 /// [`crate::START_JOINT_NOISE`]).
 pub const HOME_JOINTS: [f64; 6] = [
-    -0.244999, -1.686012, 1.772905, -1.657690, -1.570796, -0.244999,
+    -0.244999,
+    -1.686012,
+    1.772905,
+    -1.657690,
+    -std::f64::consts::FRAC_PI_2,
+    -0.244999,
 ];
 
 /// IK succeeds when the TCP position error is below this, metres.
@@ -235,9 +240,9 @@ impl Robot {
         let f = self.frames(q);
         let tcp = (f[6] * self.tcp).translation.vector;
         let mut jac = Matrix6::zeros();
-        for k in 0..6 {
-            let jf = f[k] * self.joints[k].origin;
-            let w = jf.rotation * self.joints[k].axis.into_inner();
+        for (k, (fk, joint)) in f.iter().zip(&self.joints).enumerate() {
+            let jf = fk * joint.origin;
+            let w = jf.rotation * joint.axis.into_inner();
             let v = w.cross(&(tcp - jf.translation.vector));
             jac.fixed_view_mut::<3, 1>(0, k).copy_from(&v);
             jac.fixed_view_mut::<3, 1>(3, k).copy_from(&w);
@@ -291,7 +296,7 @@ impl Robot {
             });
         }
         let mut best = (f64::INFINITY, f64::INFINITY);
-        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_1c);
+        let mut rng = ChaCha8Rng::seed_from_u64(0x005e_ed1c);
         for attempt in 0..=restarts {
             let start = if attempt == 0 {
                 *seed

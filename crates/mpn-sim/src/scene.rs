@@ -389,7 +389,7 @@ pub fn sample_scene(seed: u64, spec: &SceneSpec) -> Result<Scene, SimError> {
 pub fn sample_invalid_scene(seed: u64, spec: &SceneSpec) -> Result<(Scene, BowlKind), SimError> {
     let scene = sample_scene(seed, spec)?;
     // A separate stream so the scene itself is identical to `sample_scene(seed, spec)`.
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xab5e_17_u64.rotate_left(40));
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x00ab_5e17_u64.rotate_left(40));
     let present = scene.kinds();
     let t = scene.target_bowl().kind;
     let absent: Vec<BowlKind> = BowlKind::ALL

@@ -33,21 +33,15 @@ fn success_rate(seeds: std::ops::Range<u64>) -> (usize, usize, f64) {
     (ok, n, max_err)
 }
 
+/// 1,000 seeded scenes (a fifth each: unconditioned 3–5 bowls, colour, size, shape
+/// conditions, six bowls), physics included.
 #[test]
-fn scripted_demos_succeed_in_200_scenes() {
-    let (ok, n, max_err) = success_rate(0..200);
+fn scripted_demos_succeed_in_1000_scenes() {
+    let (ok, n, max_err) = success_rate(0..1000);
     eprintln!("demo success {ok}/{n}, max target error {max_err:.2} cm");
+    assert_eq!(n, 1000);
     assert!(ok as f64 >= 0.995 * n as f64, "{ok}/{n}");
     assert!(max_err < 3.0);
-}
-
-/// The full figure: `cargo test -p mpn-sim --release -- --ignored demos_succeed_in_1000`.
-#[test]
-#[ignore = "slow in debug builds; run with --release -- --ignored"]
-fn scripted_demos_succeed_in_1000_scenes() {
-    let (ok, n, max_err) = success_rate(1000..2000);
-    eprintln!("demo success {ok}/{n}, max target error {max_err:.2} cm");
-    assert!(ok as f64 >= 0.995 * n as f64, "{ok}/{n}");
 }
 
 #[test]
@@ -85,8 +79,8 @@ fn demonstration_has_the_scripted_structure() {
         assert!((p.rotation * Vector3::z() + Vector3::z()).norm() < 1e-3);
         // Smooth and continuous: bounded joint speed (URDF limit 3.15 rad/s), no flips.
         for w in d.joints.windows(2) {
-            for j in 0..6 {
-                let v = (w[1][j] - w[0][j]).abs() as f64 / d.dt;
+            for (j, (a, b)) in w[0][..6].iter().zip(&w[1][..6]).enumerate() {
+                let v = (b - a).abs() as f64 / d.dt;
                 assert!(v < 3.15, "joint {j} speed {v}");
             }
         }

@@ -98,7 +98,9 @@ fn scene_roundtrips_through_serde() {
 
 #[test]
 fn bad_specs_are_errors() {
-    for bowls in [0..=3, 4..=3, 3..=7] {
+    #[allow(clippy::reversed_empty_ranges)]
+    let ranges = [0..=3, 4..=3, 3..=7];
+    for bowls in ranges {
         assert!(sample_scene(
             0,
             &SceneSpec {
