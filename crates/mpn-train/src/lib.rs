@@ -4,8 +4,10 @@
 //! Data's one-way trip: scenario ([`mpn_sim`]) → demonstration + image + sentence
 //! ([`instruct`], [`dataset`]) → shard → batch → MPN → DMP params → rollout → loss.
 
+pub mod atomic;
 pub mod dataset;
 mod error;
 pub mod instruct;
+pub mod optim;
 
 pub use error::{Result, TrainError};

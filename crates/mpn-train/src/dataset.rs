@@ -1,1 +1,0 @@
-//! Dataset generation and reading (filled by the dataset work).
