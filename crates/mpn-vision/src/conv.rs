@@ -1,47 +1,38 @@
-//! Fast 2-D convolution for candle's CPU backend: im2col + one matmul, as a custom op.
+//! Fast 2-D convolution for candle's CPU backend: im2col + matmul, as one custom op.
 //!
 //! candle 0.11's CPU `conv2d` — and even more its backward pass, which goes through
 //! `conv_transpose2d` and a transposed `conv2d` — runs far below the speed of its matmul.
-//! [`conv2d`] computes the same convolution as
+//! [`conv2d_fused`] computes `[relu](conv2d(x, w) + bias)` as a single candle [`CustomOp3`]:
 //!
 //! ```text
-//! cols = im2col(x)                         (K = C_in·k_h·k_w, B·N),  N = H_out·W_out
-//! y    = W.reshape(C_out, K) @ cols         (C_out, B·N)  → reordered to (B, C_out, H_out, W_out)
+//! forward, per chunk of images b ∈ [b0, b0 + bc):
+//!   cols = im2col(x[b0..b0+bc])            (K = C_in·k_h·k_w, bc·N),  N = H_out·W_out
+//!   y    = W.reshape(C_out, K) @ cols       (C_out, bc·N)
+//!   out[b0..b0+bc] = [relu](yᵀ + bias)      written as (bc, C_out, H_out, W_out)
+//! backward, per chunk:
+//!   dy'  = [mask(out > 0)] dy[b0..b0+bc] as (C_out, bc·N)
+//!   [dWᵀ; dbᵀ] += [im2col(x[b0..b0+bc]); 1ᵀ] @ dy'ᵀ   (K + 1, C_out)
+//!   dx[b0..b0+bc] = col2im(Wᵀ @ dy')
 //! ```
 //!
-//! in one candle [`CustomOp2`] whose backward pass is
-//!
-//! ```text
-//! dW = (cols @ dy'ᵀ)ᵀ      dx = col2im(Wᵀ @ dy')      with dy' = dy as (C_out, B·N)
-//! ```
-//!
-//! using the column matrix kept from the forward pass. The large intermediates (`cols`,
-//! `Wᵀ @ dy'`) never enter candle's autograd graph, so there is no extra zero-fill/accumulate
-//! pass over them. The matmuls are candle's (gemm, multi-threaded); im2col and col2im are
-//! parallelised with rayon over (row, image) blocks and (image, channel) planes.
-//!
-//! [`conv2d_cnhw`] is the same operation on activations stored channel-major, `(C, B, H, W)`:
-//! there `W @ cols` already *is* the output and `dy` already is `dy'`, which saves two copies
-//! per convolution. [`crate::ResidualEncoder`] keeps its activations in that layout.
+//! Chunks are sized so that a chunk's column matrix (≈ [`CHUNK_BYTES`]) stays in the core's
+//! L2 cache, and run in parallel with rayon (the matmuls are candle's gemm). The column matrix
+//! is recomputed in the backward pass instead of being stored, so the op keeps no large
+//! buffers alive; none of the intermediates enters candle's autograd graph.
 //!
 //! [`Im2Col`] and [`Col2Im`] are also exposed as differentiable custom ops (each the other's
-//! backward pass). Only the CPU device is implemented (f32 and f64); elsewhere [`conv2d`]
-//! falls back to candle's `conv2d`.
+//! backward pass), with the whole batch in one `(K, B·N)` column matrix. Only the CPU device is
+//! implemented (f32 and f64); elsewhere [`conv2d_fused`] falls back to candle's `conv2d`.
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp3, DType, Layout, Shape, Tensor, WithDType};
 use rayon::prelude::*;
 
-/// Memory layout of a 4-D activation tensor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ActLayout {
-    /// `(B, C, H, W)`, candle's (and PyTorch's) convention.
-    Nchw,
-    /// `(C, B, H, W)`: channel-major, what the matmul of im2col produces directly.
-    Cnhw,
-}
 
-/// Geometry of an im2col / col2im transform (dilation 1, one group).
+/// Target size in bytes of one chunk's column matrix (the per-core L2 cache is 2 MiB here).
+pub const CHUNK_BYTES: usize = 512 * 1024;
+
+/// Geometry of an im2col / col2im transform on `(B, C, H, W)` images (dilation 1, one group).
 ///
 /// The column matrix of `B` images has shape `(C·k_h·k_w, B·H_out·W_out)`: row
 /// `r = c·k_h·k_w + i·k_w + j`, column `b·N + oh·W_out + ow` holds
@@ -62,8 +53,6 @@ pub struct Im2ColGeometry {
     pub stride: usize,
     /// Zero padding (both axes, both sides).
     pub padding: usize,
-    /// Layout of the image tensor `x` (the column matrix layout is always the same).
-    pub layout: ActLayout,
 }
 
 impl Im2ColGeometry {
@@ -82,7 +71,8 @@ impl Im2ColGeometry {
         self.channels * self.kernel_h * self.kernel_w
     }
 
-    /// Multiply–adds ×2 of a convolution with `c_out` filters over `batch` images.
+    /// Floating-point operations (2 per multiply–add) of a convolution with `c_out` filters
+    /// over `batch` images, forward only.
     pub fn flops(&self, batch: usize, c_out: usize) -> f64 {
         2.0 * (batch * c_out * self.rows() * self.out_h() * self.out_w()) as f64
     }
@@ -99,37 +89,27 @@ impl Im2ColGeometry {
         Ok(())
     }
 
-    /// `(B, C, H, W)` dims of `x` in its layout, as `(b, c, h, w)`.
-    fn image_dims(&self, shape: &Shape) -> candle_core::Result<(usize, usize, usize, usize)> {
-        let (d0, d1, h, w) = shape.dims4()?;
-        let (b, c) = match self.layout {
-            ActLayout::Nchw => (d0, d1),
-            ActLayout::Cnhw => (d1, d0),
-        };
+    /// Batch size of an image tensor of this geometry.
+    fn batch(&self, shape: &Shape) -> candle_core::Result<usize> {
+        let (b, c, h, w) = shape.dims4()?;
         if (c, h, w) != (self.channels, self.height, self.width) {
             candle_core::bail!("im2col: image {shape:?} does not match {self:?}")
         }
-        Ok((b, c, h, w))
+        Ok(b)
     }
 
-    /// Index of the `(image bi, channel c)` plane in `x`.
-    fn plane(&self, bi: usize, c: usize, b: usize) -> usize {
-        match self.layout {
-            ActLayout::Nchw => bi * self.channels + c,
-            ActLayout::Cnhw => c * b + bi,
-        }
-    }
-
-    fn image_shape(&self, b: usize) -> Shape {
-        match self.layout {
-            ActLayout::Nchw => Shape::from((b, self.channels, self.height, self.width)),
-            ActLayout::Cnhw => Shape::from((self.channels, b, self.height, self.width)),
-        }
+    /// Images per chunk for element size `elem` bytes: about [`CHUNK_BYTES`] of columns, but
+    /// at least two chunks per thread when the batch allows it.
+    fn chunk(&self, batch: usize, elem: usize) -> usize {
+        let per_image = (self.rows() * self.out_h() * self.out_w() * elem).max(1);
+        let by_cache = (CHUNK_BYTES / per_image).max(1);
+        let by_threads = batch.div_ceil(2 * rayon::current_num_threads()).max(1);
+        by_cache.min(by_threads)
     }
 }
 
 /// Element types the custom ops support.
-trait Float: WithDType + Copy + Send + Sync + std::ops::AddAssign + Default {}
+trait Float: WithDType + Copy + Send + Sync + std::ops::AddAssign + Default + PartialOrd {}
 impl Float for f32 {}
 impl Float for f64 {}
 
@@ -145,6 +125,16 @@ fn contiguous<'a, T: Float>(
     }
 }
 
+/// Runs `f` on the contiguous CPU data of `t`.
+fn with_slice<T: Float, R>(t: &Tensor, f: impl FnOnce(&[T]) -> R) -> candle_core::Result<R> {
+    let t = t.contiguous()?;
+    let (st, l) = t.storage_and_layout();
+    match &*st {
+        candle_core::Storage::Cpu(cs) => Ok(f(contiguous::<T>(cs, l, "mpn-conv")?)),
+        _ => candle_core::bail!("mpn-conv: CPU tensors only"),
+    }
+}
+
 /// Output columns `ow` whose input column `ow·s + j − p` lies inside `0..w`, as `lo..hi`.
 fn valid_cols(w: usize, ow_n: usize, j: usize, s: usize, p: usize) -> (usize, usize) {
     let lo = p.saturating_sub(j).div_ceil(s).min(ow_n);
@@ -156,104 +146,151 @@ fn valid_cols(w: usize, ow_n: usize, j: usize, s: usize, p: usize) -> (usize, us
     (lo, hi.max(lo))
 }
 
-/// im2col of `b` images into the `(K, B·N)` column matrix.
-fn im2col_kernel<T: Float>(x: &[T], b: usize, g: &Im2ColGeometry) -> Vec<T> {
+/// Writes row `r` of image `plane`'s patches (`N` values) into `dst` (pre-zeroed).
+fn im2col_row<T: Float>(plane: &[T], g: &Im2ColGeometry, r: usize, dst: &mut [T]) {
     let (h, w, kh, kw, s, p) = (
         g.height, g.width, g.kernel_h, g.kernel_w, g.stride, g.padding,
     );
-    let (oh_n, ow_n) = (g.out_h(), g.out_w());
-    let n = oh_n * ow_n;
-    let mut cols = vec![T::default(); b * g.rows() * n];
-    if n == 0 || h * w == 0 {
+    let ow_n = g.out_w();
+    let i = (r / kw) % kh;
+    let j = r % kw;
+    let (lo, hi) = valid_cols(w, ow_n, j, s, p);
+    if lo == hi {
+        return;
+    }
+    let iw0 = lo * s + j - p;
+    for (oh, drow) in dst.chunks_exact_mut(ow_n).enumerate() {
+        let ih = oh * s + i;
+        if ih < p || ih - p >= h {
+            continue; // padding row: stays zero
+        }
+        let src = &plane[(ih - p) * w..][..w];
+        if s == 1 {
+            drow[lo..hi].copy_from_slice(&src[iw0..iw0 + (hi - lo)]);
+        } else {
+            for (d, v) in drow[lo..hi].iter_mut().zip(src[iw0..].iter().step_by(s)) {
+                *d = *v;
+            }
+        }
+    }
+}
+
+/// Adds row `r` of the column matrix (`N` values in `src`) into its image `plane`.
+fn col2im_row<T: Float>(src: &[T], g: &Im2ColGeometry, r: usize, plane: &mut [T]) {
+    let (h, w, kh, kw, s, p) = (
+        g.height, g.width, g.kernel_h, g.kernel_w, g.stride, g.padding,
+    );
+    let ow_n = g.out_w();
+    let i = (r / kw) % kh;
+    let j = r % kw;
+    let (lo, hi) = valid_cols(w, ow_n, j, s, p);
+    if lo == hi {
+        return;
+    }
+    let iw0 = lo * s + j - p;
+    for (oh, srow) in src.chunks_exact(ow_n).enumerate() {
+        let ih = oh * s + i;
+        if ih < p || ih - p >= h {
+            continue;
+        }
+        let drow = &mut plane[(ih - p) * w..][..w];
+        if s == 1 {
+            for (d, v) in drow[iw0..iw0 + (hi - lo)].iter_mut().zip(&srow[lo..hi]) {
+                *d += *v;
+            }
+        } else {
+            for (d, v) in drow[iw0..].iter_mut().step_by(s).zip(&srow[lo..hi]) {
+                *d += *v;
+            }
+        }
+    }
+}
+
+/// im2col of the `bc` images in `x` (`(bc, C, H, W)`, contiguous) into a `(K, bc·N)` matrix;
+/// parallel over row blocks when `par`.
+fn im2col<T: Float>(x: &[T], bc: usize, g: &Im2ColGeometry, par: bool) -> Vec<T> {
+    let (hw, n) = (g.height * g.width, g.out_h() * g.out_w());
+    let mut cols = vec![T::default(); bc * g.rows() * n];
+    if n == 0 || hw == 0 {
         return cols;
     }
-    cols.par_chunks_mut(n).enumerate().for_each(|(rb, dst)| {
-        let (r, bi) = (rb / b, rb % b);
-        let c = r / (kh * kw);
-        let i = (r / kw) % kh;
-        let j = r % kw;
-        let plane = &x[g.plane(bi, c, b) * h * w..][..h * w];
-        let (lo, hi) = valid_cols(w, ow_n, j, s, p);
-        if lo == hi {
-            return;
-        }
-        let iw0 = lo * s + j - p;
-        for (oh, drow) in dst.chunks_exact_mut(ow_n).enumerate() {
-            let ih = oh * s + i;
-            if ih < p || ih - p >= h {
-                continue; // padding row: stays zero
-            }
-            let src = &plane[(ih - p) * w..][..w];
-            if s == 1 {
-                drow[lo..hi].copy_from_slice(&src[iw0..iw0 + (hi - lo)]);
-            } else {
-                for (d, v) in drow[lo..hi].iter_mut().zip(src[iw0..].iter().step_by(s)) {
-                    *d = *v;
-                }
-            }
-        }
-    });
+    let k2 = g.kernel_h * g.kernel_w;
+    let f = |(rb, dst): (usize, &mut [T])| {
+        let (r, bi) = (rb / bc, rb % bc);
+        let plane = &x[(bi * g.channels + r / k2) * hw..][..hw];
+        im2col_row(plane, g, r, dst);
+    };
+    if par {
+        cols.par_chunks_mut(n).enumerate().for_each(f);
+    } else {
+        cols.chunks_mut(n).enumerate().for_each(f);
+    }
     cols
 }
 
-/// col2im of the `(K, B·N)` column matrix into `b` images, summing overlapping patches.
-fn col2im_kernel<T: Float>(cols: &[T], b: usize, g: &Im2ColGeometry) -> Vec<T> {
+/// Sequential im2col of the `bc` images in `x` into a `(K [+ 1], bc·N)` matrix, written once
+/// (no zero pre-fill); with `ones_row` a last row of ones is appended (for the bias gradient).
+fn im2col_seq<T: Float>(x: &[T], bc: usize, g: &Im2ColGeometry, ones_row: bool) -> Vec<T> {
     let (h, w, kh, kw, s, p) = (
         g.height, g.width, g.kernel_h, g.kernel_w, g.stride, g.padding,
     );
-    let (oh_n, ow_n) = (g.out_h(), g.out_w());
+    let (hw, oh_n, ow_n) = (h * w, g.out_h(), g.out_w());
     let n = oh_n * ow_n;
-    let mut x = vec![T::default(); b * g.channels * h * w];
-    if h * w == 0 || n == 0 {
-        return x;
-    }
-    x.par_chunks_mut(h * w).enumerate().for_each(|(pi, plane)| {
-        let (bi, c) = match g.layout {
-            ActLayout::Nchw => (pi / g.channels, pi % g.channels),
-            ActLayout::Cnhw => (pi % b, pi / b),
-        };
-        for i in 0..kh {
-            for j in 0..kw {
-                let r = c * kh * kw + i * kw + j;
-                let src = &cols[(r * b + bi) * n..][..n];
-                let (lo, hi) = valid_cols(w, ow_n, j, s, p);
-                if lo == hi {
+    let total = (g.rows() + usize::from(ones_row)) * bc * n;
+    let mut cols: Vec<T> = Vec::with_capacity(total);
+    let zero = T::default();
+    let k2 = kh * kw;
+    for r in 0..g.rows() {
+        let (c, i, j) = (r / k2, (r / kw) % kh, r % kw);
+        let (lo, hi) = valid_cols(w, ow_n, j, s, p);
+        let iw0 = (lo * s + j).saturating_sub(p);
+        for bi in 0..bc {
+            let plane = &x[(bi * g.channels + c) * hw..][..hw];
+            for oh in 0..oh_n {
+                let ih = oh * s + i;
+                if ih < p || ih - p >= h || lo == hi {
+                    cols.resize(cols.len() + ow_n, zero);
                     continue;
                 }
-                let iw0 = lo * s + j - p;
-                for (oh, srow) in src.chunks_exact(ow_n).enumerate() {
-                    let ih = oh * s + i;
-                    if ih < p || ih - p >= h {
-                        continue;
-                    }
-                    let drow = &mut plane[(ih - p) * w..][..w];
-                    if s == 1 {
-                        for (d, v) in drow[iw0..iw0 + (hi - lo)].iter_mut().zip(&srow[lo..hi]) {
-                            *d += *v;
-                        }
-                    } else {
-                        for (d, v) in drow[iw0..].iter_mut().step_by(s).zip(&srow[lo..hi]) {
-                            *d += *v;
-                        }
-                    }
+                let src = &plane[(ih - p) * w..][..w];
+                cols.resize(cols.len() + lo, zero);
+                if s == 1 {
+                    cols.extend_from_slice(&src[iw0..iw0 + (hi - lo)]);
+                } else {
+                    cols.extend(src[iw0..].iter().step_by(s).take(hi - lo).copied());
                 }
+                cols.resize(cols.len() + (ow_n - hi), zero);
             }
         }
-    });
-    x
+    }
+    if ones_row {
+        cols.resize(total, T::one());
+    }
+    cols
 }
 
-/// Runs `f` on the contiguous CPU data of `t`.
-fn with_slice<T: Float, R>(t: &Tensor, f: impl FnOnce(&[T]) -> R) -> candle_core::Result<R> {
-    let t = t.contiguous()?;
-    let (st, l) = t.storage_and_layout();
-    match &*st {
-        candle_core::Storage::Cpu(cs) => Ok(f(contiguous::<T>(cs, l, "mpn-conv")?)),
-        _ => candle_core::bail!("mpn-conv: CPU tensors only"),
+/// col2im of a `(K, bc·N)` matrix into `dx` (`(bc, C, H, W)`, pre-zeroed); parallel over
+/// image planes when `par`.
+fn col2im<T: Float>(cols: &[T], bc: usize, g: &Im2ColGeometry, dx: &mut [T], par: bool) {
+    let (hw, n) = (g.height * g.width, g.out_h() * g.out_w());
+    if n == 0 || hw == 0 {
+        return;
+    }
+    let k2 = g.kernel_h * g.kernel_w;
+    let f = |(pi, plane): (usize, &mut [T])| {
+        let (bi, c) = (pi / g.channels, pi % g.channels);
+        for r in c * k2..(c + 1) * k2 {
+            col2im_row(&cols[(r * bc + bi) * n..][..n], g, r, plane);
+        }
+    };
+    if par {
+        dx.par_chunks_mut(hw).enumerate().for_each(f);
+    } else {
+        dx.chunks_mut(hw).enumerate().for_each(f);
     }
 }
 
-/// Dispatches a generic kernel over the f32/f64 CPU storages of one or two operands.
+/// Dispatches a generic kernel over the f32/f64 CPU storage of one operand.
 macro_rules! dispatch {
     ($name:expr, $s:expr, $l:expr, |$x:ident| $body:expr) => {
         match $s {
@@ -270,14 +307,14 @@ macro_rules! dispatch {
     };
 }
 
-/// `im2col` as a differentiable candle op: images (in [`Im2ColGeometry::layout`]) →
-/// the `(C·k_h·k_w, B·H_out·W_out)` column matrix. Its backward pass is [`Col2Im`].
+/// `im2col` as a differentiable candle op: `(B, C, H, W)` images → the
+/// `(C·k_h·k_w, B·H_out·W_out)` column matrix. Its backward pass is [`Col2Im`].
 /// CPU only, f32/f64.
 #[derive(Debug, Clone, Copy)]
 pub struct Im2Col(pub Im2ColGeometry);
 
-/// `col2im`, the adjoint of [`Im2Col`]: `(C·k_h·k_w, B·H_out·W_out)` → images, summing
-/// overlapping patches. Its backward pass is [`Im2Col`]. CPU only, f32/f64.
+/// `col2im`, the adjoint of [`Im2Col`]: `(C·k_h·k_w, B·H_out·W_out)` → `(B, C, H, W)`,
+/// summing overlapping patches. Its backward pass is [`Im2Col`]. CPU only, f32/f64.
 #[derive(Debug, Clone, Copy)]
 pub struct Col2Im(pub Im2ColGeometry);
 
@@ -289,9 +326,9 @@ impl CustomOp1 for Im2Col {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let g = &self.0;
         g.check()?;
-        let (b, ..) = g.image_dims(l.shape())?;
+        let b = g.batch(l.shape())?;
         let shape = Shape::from((g.rows(), b * g.out_h() * g.out_w()));
-        let out = dispatch!("mpn-im2col", s, l, |x| im2col_kernel(x, b, g));
+        let out = dispatch!("mpn-im2col", s, l, |x| im2col(x, b, g, true));
         Ok((out, shape))
     }
 
@@ -314,8 +351,15 @@ impl CustomOp1 for Col2Im {
             candle_core::bail!("col2im: input {:?} does not match {g:?}", l.shape())
         }
         let b = bn / n;
-        let out = dispatch!("mpn-col2im", s, l, |c| col2im_kernel(c, b, g));
-        Ok((out, g.image_shape(b)))
+        let out = dispatch!("mpn-col2im", s, l, |c| {
+            let mut dx = vec![Default::default(); b * g.channels * g.height * g.width];
+            col2im(c, b, g, &mut dx, true);
+            dx
+        });
+        Ok((
+            out,
+            Shape::from((b, g.channels, g.height, g.width)),
+        ))
     }
 
     fn bwd(&self, _: &Tensor, _: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
@@ -323,147 +367,140 @@ impl CustomOp1 for Col2Im {
     }
 }
 
-/// Forward epilogue: `(C_out, B·N)` matmul result → output in `layout`, adding the bias and
-/// applying the ReLU on the way.
-fn epilogue<T: Float + PartialOrd>(
-    y: &[T],
-    bias: &[T],
-    relu: bool,
-    c_out: usize,
-    b: usize,
-    n: usize,
-    layout: ActLayout,
-) -> Vec<T> {
-    let mut dst = vec![T::default(); c_out * b * n];
-    if n == 0 {
-        return dst;
-    }
-    let zero = T::default();
-    dst.par_chunks_mut(n).enumerate().for_each(|(k, d)| {
-        // Output block k is (image, channel) for NCHW, (channel, image) for CNHW.
-        let (co, src) = match layout {
-            ActLayout::Nchw => {
-                let (bi, co) = (k / c_out, k % c_out);
-                (co, &y[(co * b + bi) * n..][..n])
-            }
-            ActLayout::Cnhw => (k / b, &y[k * n..][..n]),
-        };
-        let bv = bias[co];
-        if relu {
-            for (d, v) in d.iter_mut().zip(src) {
-                let t = *v + bv;
-                *d = if t > zero { t } else { zero };
-            }
-        } else {
-            for (d, v) in d.iter_mut().zip(src) {
-                *d = *v + bv;
-            }
-        }
-    });
-    dst
-}
-
-/// Backward prologue: `dy` (in `layout`) → `dy'` as `(C_out, B·N)`, masked by `res > 0` when
-/// the ReLU was fused; also returns the bias gradient (row sums of `dy'`).
-#[allow(clippy::too_many_arguments)]
-fn prologue<T: Float + PartialOrd>(
-    dy: &[T],
-    res: &[T],
-    relu: bool,
-    c_out: usize,
-    b: usize,
-    n: usize,
-    layout: ActLayout,
-) -> (Vec<T>, Vec<T>) {
-    let mut dst = vec![T::default(); c_out * b * n];
-    let zero = T::default();
-    if n == 0 || b == 0 {
-        return (dst, vec![zero; c_out]);
-    }
-    let db: Vec<T> = dst
-        .par_chunks_mut(b * n)
-        .enumerate()
-        .map(|(co, row)| {
-            let mut acc = zero;
-            for (bi, d) in row.chunks_exact_mut(n).enumerate() {
-                let off = match layout {
-                    ActLayout::Nchw => (bi * c_out + co) * n,
-                    ActLayout::Cnhw => (co * b + bi) * n,
-                };
-                let (g, r) = (&dy[off..][..n], &res[off..][..n]);
-                let mut part = zero;
-                if relu {
-                    for ((d, g), r) in d.iter_mut().zip(g).zip(r) {
-                        if *r > zero {
-                            *d = *g;
-                            part += *g;
-                        }
-                    }
-                } else {
-                    for (d, g) in d.iter_mut().zip(g) {
-                        *d = *g;
-                        part += *g;
-                    }
-                }
-                acc += part;
-            }
-            acc
-        })
-        .collect();
-    (dst, db)
-}
-
 /// The fused convolution `(x, w, bias) → [relu](conv(x, w) + bias)` as one custom op.
+#[derive(Debug, Clone, Copy)]
 struct Conv2dOp {
     g: Im2ColGeometry,
     c_out: usize,
     relu: bool,
-    /// `(K, B·N)` column matrix of the forward pass, taken by the backward pass.
-    cols: std::sync::Mutex<Option<Tensor>>,
 }
 
 impl Conv2dOp {
-    fn fwd<T: Float + PartialOrd>(
-        &self,
-        x: &[T],
-        b: usize,
-        w: &[T],
-        bias: &[T],
-    ) -> candle_core::Result<Vec<T>> {
-        let g = &self.g;
-        let n = g.out_h() * g.out_w();
-        let dev = candle_core::Device::Cpu;
-        let cols = Tensor::from_vec(im2col_kernel(x, b, g), (g.rows(), b * n), &dev)?;
-        let wt = Tensor::from_slice(w, (self.c_out, g.rows()), &dev)?;
-        let y = wt.matmul(&cols)?; // (C_out, B·N)
-        let out = with_slice::<T, _>(&y, |y| {
-            epilogue(y, bias, self.relu, self.c_out, b, n, g.layout)
-        })?;
-        if let Ok(mut c) = self.cols.lock() {
-            *c = Some(cols);
+    fn fwd<T: Float>(&self, x: &[T], b: usize, w: &[T], bias: &[T]) -> candle_core::Result<Vec<T>> {
+        let (g, c_out) = (&self.g, self.c_out);
+        let (hw, n, k) = (g.height * g.width, g.out_h() * g.out_w(), g.rows());
+        let mut out = vec![T::default(); b * c_out * n];
+        if out.is_empty() {
+            return Ok(out);
         }
+        let chunk = g.chunk(b, std::mem::size_of::<T>());
+        let dev = candle_core::Device::Cpu;
+        let wt = Tensor::from_slice(w, (c_out, k), &dev)?;
+        let zero = T::default();
+        out.par_chunks_mut(chunk * c_out * n)
+            .enumerate()
+            .try_for_each(|(ci, out_c)| -> candle_core::Result<()> {
+                let b0 = ci * chunk;
+                let bc = out_c.len() / (c_out * n);
+                let xs = &x[b0 * g.channels * hw..(b0 + bc) * g.channels * hw];
+                let cols = Tensor::from_vec(im2col_seq(xs, bc, g, false), (k, bc * n), &dev)?;
+                let y = wt.matmul(&cols)?; // (C_out, bc·N)
+                with_slice::<T, _>(&y, |y| {
+                    // out_c is (bc, C_out, N); y is (C_out, bc, N).
+                    for (blk, d) in out_c.chunks_exact_mut(n).enumerate() {
+                        let (bi, co) = (blk / c_out, blk % c_out);
+                        let src = &y[(co * bc + bi) * n..][..n];
+                        let bv = bias[co];
+                        if self.relu {
+                            for (d, v) in d.iter_mut().zip(src) {
+                                let t = *v + bv;
+                                *d = if t > zero { t } else { zero };
+                            }
+                        } else {
+                            for (d, v) in d.iter_mut().zip(src) {
+                                *d = *v + bv;
+                            }
+                        }
+                    }
+                })
+            })?;
         Ok(out)
     }
 
-    /// `(dy', db)` from the output gradient.
-    fn prologue<T: Float + PartialOrd>(
+    /// Gradients: `dx` as a flat vector (empty when not wanted) and `[dWᵀ; dbᵀ]` as one
+    /// `(K + 1, C_out)` tensor (when `want_dw`).
+    fn bwd_cpu<T: Float>(
         &self,
-        dy: &Tensor,
+        x: &Tensor,
+        w: &Tensor,
         res: &Tensor,
-    ) -> candle_core::Result<(Tensor, Tensor)> {
-        let n = self.g.out_h() * self.g.out_w();
-        let b = dy.elem_count() / (self.c_out * n).max(1);
-        let res = res.detach();
-        let (d, db) = with_slice::<T, _>(&dy.detach(), |dy| {
-            with_slice::<T, _>(&res, |res| {
-                prologue(dy, res, self.relu, self.c_out, b, n, self.g.layout)
-            })
-        })??;
+        dy: &Tensor,
+        want_dx: bool,
+        want_dw: bool,
+    ) -> candle_core::Result<(Vec<T>, Option<Tensor>)> {
+        let (g, c_out) = (&self.g, self.c_out);
+        let (hw, n, k) = (g.height * g.width, g.out_h() * g.out_w(), g.rows());
+        let b = x.dim(0)?;
+        let chunk = g.chunk(b, std::mem::size_of::<T>());
+        let n_chunks = b.div_ceil(chunk);
         let dev = candle_core::Device::Cpu;
-        Ok((
-            Tensor::from_vec(d, (self.c_out, b * n), &dev)?,
-            Tensor::from_vec(db, self.c_out, &dev)?,
-        ))
+        let wt = w.detach().reshape((c_out, k))?.t()?.contiguous()?; // (K, C_out)
+        let mut dx = vec![T::default(); if want_dx { b * g.channels * hw } else { 0 }];
+        let mut dx_chunks: Vec<Option<&mut [T]>> = if want_dx {
+            dx.chunks_mut(chunk * g.channels * hw).map(Some).collect()
+        } else {
+            (0..n_chunks).map(|_| None).collect()
+        };
+        let zero = T::default();
+        let (x, res, dy) = (x.detach(), res.detach(), dy.detach());
+        let parts: Vec<Option<Tensor>> = with_slice::<T, _>(&x, |x| {
+            with_slice::<T, _>(&res, |res| {
+                with_slice::<T, _>(&dy, |dy| {
+                    dx_chunks
+                        .par_iter_mut()
+                        .enumerate()
+                        .map(|(ci, dx_c)| -> candle_core::Result<Option<Tensor>> {
+                            let b0 = ci * chunk;
+                            let bc = chunk.min(b - b0);
+                            let mut d: Vec<T> = Vec::with_capacity(c_out * bc * n);
+                            for co in 0..c_out {
+                                for bi in 0..bc {
+                                    let off = ((b0 + bi) * c_out + co) * n;
+                                    let gy = &dy[off..][..n];
+                                    if self.relu {
+                                        let r = &res[off..][..n];
+                                        d.extend(gy.iter().zip(r).map(|(g, r)| {
+                                            if *r > zero {
+                                                *g
+                                            } else {
+                                                zero
+                                            }
+                                        }));
+                                    } else {
+                                        d.extend_from_slice(gy);
+                                    }
+                                }
+                            }
+                            let d = Tensor::from_vec(d, (c_out, bc * n), &dev)?;
+                            let dwt = if want_dw {
+                                let xs = &x[b0 * g.channels * hw..(b0 + bc) * g.channels * hw];
+                                let cols = Tensor::from_vec(
+                                    im2col_seq(xs, bc, g, true),
+                                    (k + 1, bc * n),
+                                    &dev,
+                                )?;
+                                Some(cols.matmul(&d.t()?)?) // (K + 1, C_out): dWᵀ and db
+                            } else {
+                                None
+                            };
+                            if let Some(dx_c) = dx_c {
+                                let dcols = wt.matmul(&d)?; // (K, bc·N)
+                                with_slice::<T, _>(&dcols, |dc| col2im(dc, bc, g, dx_c, false))?;
+                            }
+                            Ok(dwt)
+                        })
+                        .collect::<candle_core::Result<Vec<_>>>()
+                })
+            })
+        })????;
+        let mut dwt: Option<Tensor> = None;
+        for p in parts.into_iter().flatten() {
+            dwt = Some(match dwt {
+                None => p,
+                Some(acc) => (acc + p)?,
+            });
+        }
+        Ok((dx, dwt))
     }
 }
 
@@ -482,11 +519,8 @@ impl CustomOp3 for Conv2dOp {
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let g = &self.g;
-        let (b, ..) = g.image_dims(l1.shape())?;
-        let shape = match g.layout {
-            ActLayout::Nchw => Shape::from((b, self.c_out, g.out_h(), g.out_w())),
-            ActLayout::Cnhw => Shape::from((self.c_out, b, g.out_h(), g.out_w())),
-        };
+        let b = g.batch(l1.shape())?;
+        let shape = Shape::from((b, self.c_out, g.out_h(), g.out_w()));
         let name = "mpn-conv2d";
         let out = match (s1, s2, s3) {
             (CpuStorage::F32(_), CpuStorage::F32(_), CpuStorage::F32(_)) => {
@@ -523,34 +557,32 @@ impl CustomOp3 for Conv2dOp {
         res: &Tensor,
         dy: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let g = self.g;
-        let c_out = self.c_out;
-        let (dy2, db) = match dy.dtype() {
-            DType::F32 => self.prologue::<f32>(dy, res)?,
-            DType::F64 => self.prologue::<f64>(dy, res)?,
+        let (want_dx, want_dw, want_db) = (x.track_op(), w.track_op(), bias.track_op());
+        let dev = candle_core::Device::Cpu;
+        let k = self.g.rows();
+        macro_rules! run {
+            ($t:ty) => {{
+                let (dx, dwt) = self.bwd_cpu::<$t>(x, w, res, dy, want_dx, want_dw || want_db)?;
+                let dx = if want_dx {
+                    Some(Tensor::from_vec(dx, x.shape(), &dev)?)
+                } else {
+                    None
+                };
+                let (dw, db) = match dwt {
+                    Some(t) if want_dw || want_db => (
+                        Some(t.narrow(0, 0, k)?.t()?.reshape(w.shape())?).filter(|_| want_dw),
+                        Some(t.narrow(0, k, 1)?.reshape(self.c_out)?).filter(|_| want_db),
+                    ),
+                    _ => (None, None),
+                };
+                Ok((dx, dw, db))
+            }};
+        }
+        match dy.dtype() {
+            DType::F32 => run!(f32),
+            DType::F64 => run!(f64),
             dt => candle_core::bail!("mpn-conv2d: unsupported dtype {dt:?}"),
-        };
-        let cached = self.cols.lock().ok().and_then(|mut c| c.take());
-        let dw = if w.track_op() {
-            let cols = match cached {
-                Some(c) => c,
-                None => x.detach().contiguous()?.apply_op1_no_bwd(&Im2Col(g))?,
-            };
-            // (K, B·N) @ (B·N, C_out) = dWᵀ, measured faster than dy' @ colsᵀ.
-            let dwt = cols.matmul(&dy2.t()?)?;
-            Some(dwt.t()?.reshape(w.shape())?)
-        } else {
-            None
-        };
-        let dx = if x.track_op() {
-            let wm = w.detach().reshape((c_out, g.rows()))?;
-            let dcols = wm.t()?.matmul(&dy2)?; // (K, B·N)
-            Some(dcols.apply_op1_no_bwd(&Col2Im(g))?)
-        } else {
-            None
-        };
-        let db = if bias.track_op() { Some(db) } else { None };
-        Ok((dx, dw, db))
+        }
     }
 }
 
@@ -563,8 +595,6 @@ pub struct ConvOptions {
     pub padding: usize,
     /// Apply a ReLU to the output (fused: no extra pass, and its backward reuses the output).
     pub relu: bool,
-    /// Layout of the input and output activations.
-    pub layout: ActLayout,
 }
 
 impl Default for ConvOptions {
@@ -573,29 +603,25 @@ impl Default for ConvOptions {
             stride: 1,
             padding: 0,
             relu: false,
-            layout: ActLayout::Nchw,
         }
     }
 }
 
-/// `[relu](conv2d(x, w) + bias)` in one custom op: `x` is `(B, C_in, H, W)` (or
-/// `(C_in, B, H, W)` for [`ActLayout::Cnhw`]), `w` `(C_out, C_in, k_h, k_w)`, `bias` `(C_out,)`;
-/// the output has the input's layout. Differentiable in `x`, `w` and `bias` (first order).
+/// `[relu](conv2d(x, w) + bias)` in one custom op: `x` `(B, C_in, H, W)`,
+/// `w` `(C_out, C_in, k_h, k_w)`, `bias` `(C_out,)` → `(B, C_out, H_out, W_out)`;
+/// dilation 1, one group. Differentiable in `x`, `w` and `bias` (first order: the gradients
+/// themselves are not differentiable again).
 ///
-/// On the CPU with f32/f64 this is the im2col + matmul custom op (see the module docs); on other
-/// devices or dtypes it falls back to candle's `conv2d` followed by bias and ReLU.
+/// On the CPU with f32/f64 this is the chunked im2col + matmul custom op of the module docs;
+/// on other devices or dtypes it is candle's `conv2d` followed by the bias and the ReLU.
 pub fn conv2d_fused(
     x: &Tensor,
     w: &Tensor,
     bias: Option<&Tensor>,
     opt: ConvOptions,
 ) -> candle_core::Result<Tensor> {
-    let (d0, d1, h, wd) = x.dims4()?;
+    let (_, c_in, h, wd) = x.dims4()?;
     let (c_out, c_in_w, kh, kw) = w.dims4()?;
-    let c_in = match opt.layout {
-        ActLayout::Nchw => d1,
-        ActLayout::Cnhw => d0,
-    };
     if c_in != c_in_w {
         candle_core::bail!(
             "conv2d: input {:?} has {c_in} channels but the kernel {:?} expects {c_in_w}",
@@ -616,25 +642,14 @@ pub fn conv2d_fused(
         kernel_w: kw,
         stride: opt.stride,
         padding: opt.padding,
-        layout: opt.layout,
     };
     g.check()?;
     if !x.device().is_cpu() || !matches!(x.dtype(), DType::F32 | DType::F64) {
-        let xn = match opt.layout {
-            ActLayout::Nchw => x.clone(),
-            ActLayout::Cnhw => x.transpose(0, 1)?,
-        };
-        let mut y = xn.conv2d(w, opt.padding, opt.stride, 1, 1)?;
+        let mut y = x.conv2d(w, opt.padding, opt.stride, 1, 1)?;
         if let Some(b) = bias {
             y = y.broadcast_add(&b.reshape((1, c_out, 1, 1))?)?;
         }
-        if opt.relu {
-            y = y.relu()?;
-        }
-        return match opt.layout {
-            ActLayout::Nchw => Ok(y),
-            ActLayout::Cnhw => y.transpose(0, 1)?.contiguous(),
-        };
+        return if opt.relu { y.relu() } else { Ok(y) };
     }
     let zeros;
     let bias = match bias {
@@ -648,15 +663,13 @@ pub fn conv2d_fused(
         g,
         c_out,
         relu: opt.relu,
-        cols: std::sync::Mutex::new(None),
     };
     x.contiguous()?.apply_op3(&w.contiguous()?, &bias, op)
 }
 
 /// 2-D convolution `x (B, C_in, H, W) ⋆ w (C_out, C_in, k_h, k_w)` → `(B, C_out, H_out, W_out)`
-/// with equal stride and zero padding on both axes, dilation 1, one group: the same result
-/// as candle's `x.conv2d(w, padding, stride, 1, 1)`, differentiable in `x` and `w` (first
-/// order: the gradients are not differentiable again). See [`conv2d_fused`].
+/// with equal stride and zero padding on both axes: the same result as candle's
+/// `x.conv2d(w, padding, stride, 1, 1)`, differentiable in `x` and `w`. See [`conv2d_fused`].
 pub fn conv2d(
     x: &Tensor,
     w: &Tensor,
@@ -666,24 +679,7 @@ pub fn conv2d(
     let opt = ConvOptions {
         stride,
         padding,
-        ..ConvOptions::default()
-    };
-    conv2d_fused(x, w, None, opt)
-}
-
-/// [`conv2d`] on channel-major activations: `x (C_in, B, H, W)` → `(C_out, B, H_out, W_out)`,
-/// the kernel still `(C_out, C_in, k_h, k_w)`. Saves the two reordering copies of [`conv2d`].
-pub fn conv2d_cnhw(
-    x: &Tensor,
-    w: &Tensor,
-    stride: usize,
-    padding: usize,
-) -> candle_core::Result<Tensor> {
-    let opt = ConvOptions {
-        stride,
-        padding,
         relu: false,
-        layout: ActLayout::Cnhw,
     };
     conv2d_fused(x, w, None, opt)
 }
@@ -703,10 +699,10 @@ mod tests {
             kernel_w: 3,
             stride: 2,
             padding: 1,
-            layout: ActLayout::Nchw,
         };
         assert_eq!((g.out_h(), g.out_w()), (4, 3));
         assert_eq!(g.rows(), 18);
+        assert_eq!(g.flops(2, 5), 2.0 * (2 * 5 * 18 * 12) as f64);
     }
 
     #[test]
@@ -721,7 +717,6 @@ mod tests {
             kernel_w: 2,
             stride: 1,
             padding: 0,
-            layout: ActLayout::Nchw,
         };
         let cols = x.apply_op1(Im2Col(g))?.to_vec2::<f32>()?;
         assert_eq!(
@@ -738,37 +733,39 @@ mod tests {
 
     #[test]
     fn col2im_is_the_adjoint_of_im2col() -> candle_core::Result<()> {
-        // <im2col(x), c> == <x, col2im(c)> for random x, c, in both layouts.
+        // <im2col(x), c> == <x, col2im(c)> for random x, c.
         let dev = Device::Cpu;
-        for layout in [ActLayout::Nchw, ActLayout::Cnhw] {
-            let g = Im2ColGeometry {
-                channels: 3,
-                height: 5,
-                width: 7,
-                kernel_h: 3,
-                kernel_w: 2,
-                stride: 2,
-                padding: 1,
-                layout,
-            };
-            let x = Tensor::randn(0f64, 1., g.image_shape(2), &dev)?;
-            let c = Tensor::randn(0f64, 1., (g.rows(), 2 * g.out_h() * g.out_w()), &dev)?;
-            let lhs = (x.apply_op1(Im2Col(g))? * &c)?.sum_all()?.to_scalar::<f64>()?;
-            let rhs = (x * c.apply_op1(Col2Im(g))?)?.sum_all()?.to_scalar::<f64>()?;
-            assert!((lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
-        }
+        let g = Im2ColGeometry {
+            channels: 3,
+            height: 5,
+            width: 7,
+            kernel_h: 3,
+            kernel_w: 2,
+            stride: 2,
+            padding: 1,
+        };
+        let x = Tensor::randn(0f64, 1., (2, 3, 5, 7), &dev)?;
+        let c = Tensor::randn(0f64, 1., (g.rows(), 2 * g.out_h() * g.out_w()), &dev)?;
+        let lhs = (x.apply_op1(Im2Col(g))? * &c)?.sum_all()?.to_scalar::<f64>()?;
+        let rhs = (x * c.apply_op1(Col2Im(g))?)?.sum_all()?.to_scalar::<f64>()?;
+        assert!((lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
         Ok(())
     }
 
     #[test]
-    fn cnhw_equals_nchw() -> candle_core::Result<()> {
-        let dev = Device::Cpu;
-        let x = Tensor::randn(0f32, 1., (3, 4, 9, 8), &dev)?;
-        let w = Tensor::randn(0f32, 1., (5, 4, 3, 3), &dev)?;
-        let a = conv2d(&x, &w, 2, 1)?;
-        let b = conv2d_cnhw(&x.transpose(0, 1)?.contiguous()?, &w, 2, 1)?.transpose(0, 1)?;
-        let d = (a - b)?.abs()?.max_all()?.to_scalar::<f32>()?;
-        assert!(d < 1e-5, "max diff {d}");
-        Ok(())
+    fn chunks_cover_the_batch() {
+        let g = Im2ColGeometry {
+            channels: 16,
+            height: 32,
+            width: 32,
+            kernel_h: 3,
+            kernel_w: 3,
+            stride: 1,
+            padding: 1,
+        };
+        for b in [1, 2, 3, 7, 32, 33] {
+            let c = g.chunk(b, 4);
+            assert!(c >= 1 && c <= b, "b={b} chunk={c}");
+        }
     }
 }

@@ -1,0 +1,165 @@
+//! The residual encoder: shapes, gradients, dropout, errors, weight names.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use mpn_vision::{
+    normalize_batch_hwc_u8, Error, ImageEncoder, Normalization, Pooling, ResidualEncoder,
+    ResidualEncoderConfig,
+};
+
+fn build(cfg: &ResidualEncoderConfig) -> (VarMap, ResidualEncoder) {
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+    let enc = ResidualEncoder::new(cfg, vb).unwrap();
+    (vm, enc)
+}
+
+fn inputs(cfg: &ResidualEncoderConfig, b: usize) -> (Tensor, Tensor) {
+    let dev = Device::Cpu;
+    let img = Tensor::randn(
+        0f32,
+        1.,
+        (b, cfg.image_channels, cfg.image_height, cfg.image_width),
+        &dev,
+    )
+    .unwrap();
+    let s = Tensor::randn(0f32, 1., (b, cfg.sentence_dim), &dev).unwrap();
+    (img, s)
+}
+
+#[test]
+fn output_shape_for_both_poolings_and_odd_sizes() {
+    for pooling in [Pooling::Flatten, Pooling::GlobalAvg] {
+        let mut cfg = ResidualEncoderConfig::tiny();
+        cfg.pooling = pooling;
+        cfg.image_height = 21;
+        cfg.image_width = 34;
+        let (_vm, enc) = build(&cfg);
+        let (img, s) = inputs(&cfg, 3);
+        let e = enc.encode_t(&img, &s, false).unwrap();
+        assert_eq!(e.dims(), &[3, cfg.out_dim]);
+        assert_eq!(enc.out_dim(), cfg.out_dim);
+        let f = enc.features(&img, &s).unwrap();
+        assert_eq!(f.dims(), &[3, cfg.pooled_dim()]);
+    }
+}
+
+#[test]
+fn every_parameter_gets_a_nonzero_gradient() {
+    let cfg = ResidualEncoderConfig::tiny();
+    let (vm, enc) = build(&cfg);
+    let (img, s) = inputs(&cfg, 4);
+    let e = enc.encode_t(&img, &s, true).unwrap();
+    let grads = e.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+    let data = vm.data().lock().unwrap();
+    // 1 sentence map + 3 blocks × 3 convs + head, each weight + bias.
+    assert_eq!(data.len(), 2 * (1 + 3 * 3 + 1));
+    for (name, var) in data.iter() {
+        let g = grads
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("no gradient for {name}"));
+        let norm = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(norm > 0.0 && norm.is_finite(), "{name}: |grad| = {norm}");
+    }
+}
+
+#[test]
+fn weight_names_are_stable() {
+    let cfg = ResidualEncoderConfig::tiny();
+    let (vm, _enc) = build(&cfg);
+    let data = vm.data().lock().unwrap();
+    let mut names: Vec<&str> = data.keys().map(String::as_str).collect();
+    names.sort_unstable();
+    for want in [
+        "sentence_map.weight",
+        "sentence_map.bias",
+        "blocks.0.conv1.weight",
+        "blocks.0.conv2.bias",
+        "blocks.2.shortcut.weight",
+        "head.weight",
+        "head.bias",
+    ] {
+        assert!(names.contains(&want), "{want} missing from {names:?}");
+    }
+    assert_eq!(data["blocks.0.conv1.weight"].as_tensor().dims(), &[4, 4, 3, 3]);
+    assert_eq!(data["blocks.0.shortcut.weight"].as_tensor().dims(), &[4, 4, 1, 1]);
+    assert_eq!(data["sentence_map.weight"].as_tensor().dims(), &[32 * 32, 16]);
+}
+
+#[test]
+fn dropout_only_in_training() {
+    let mut cfg = ResidualEncoderConfig::tiny();
+    cfg.dropout = 0.5;
+    let (_vm, enc) = build(&cfg);
+    let (img, s) = inputs(&cfg, 2);
+    let a = enc.encode_t(&img, &s, false).unwrap();
+    let b = enc.encode_t(&img, &s, false).unwrap();
+    let diff = |x: &Tensor, y: &Tensor| {
+        (x - y).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
+    };
+    assert_eq!(diff(&a, &b), 0.0, "eval must be deterministic");
+    let t = enc.encode_t(&img, &s, true).unwrap();
+    assert!(diff(&a, &t) > 0.0, "train mode must apply dropout");
+}
+
+#[test]
+fn the_sentence_changes_the_embedding() {
+    let cfg = ResidualEncoderConfig::tiny();
+    let (_vm, enc) = build(&cfg);
+    let (img, s) = inputs(&cfg, 2);
+    let a = enc.encode_t(&img, &s, false).unwrap();
+    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), false).unwrap();
+    let d = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+    assert!(d > 1e-6, "{d}");
+}
+
+#[test]
+fn wrong_shapes_are_errors_naming_the_argument() {
+    let cfg = ResidualEncoderConfig::tiny();
+    let (_vm, enc) = build(&cfg);
+    let dev = Device::Cpu;
+    let (img, s) = inputs(&cfg, 2);
+    let small = Tensor::zeros((2, 3, 16, 16), DType::F32, &dev).unwrap();
+    match enc.encode_t(&small, &s, false) {
+        Err(Error::Shape { what: "image", .. }) => {}
+        other => panic!("{other:?}"),
+    }
+    let s3 = Tensor::zeros((3, cfg.sentence_dim), DType::F32, &dev).unwrap();
+    match enc.encode_t(&img, &s3, false) {
+        Err(Error::Shape { what: "sentence", .. }) => {}
+        other => panic!("{other:?}"),
+    }
+    let mut bad = cfg.clone();
+    bad.channels.clear();
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+    assert!(matches!(
+        ResidualEncoder::new(&bad, vb),
+        Err(Error::InvalidConfig { field: "channels", .. })
+    ));
+}
+
+#[test]
+fn normalized_u8_images_feed_the_encoder() {
+    let cfg = ResidualEncoderConfig::tiny();
+    let (_vm, enc) = build(&cfg);
+    let n = cfg.image_height * cfg.image_width * 3;
+    let a: Vec<u8> = (0..n).map(|i| (i * 7 % 256) as u8).collect();
+    let b: Vec<u8> = (0..n).map(|i| (i * 13 % 256) as u8).collect();
+    let img = normalize_batch_hwc_u8(
+        &[&a, &b],
+        cfg.image_height,
+        cfg.image_width,
+        3,
+        &Normalization::SignedUnit,
+        &Device::Cpu,
+    )
+    .unwrap();
+    let (lo, hi) = (
+        img.min_all().unwrap().to_scalar::<f32>().unwrap(),
+        img.max_all().unwrap().to_scalar::<f32>().unwrap(),
+    );
+    assert!((-1.0..=1.0).contains(&lo) && (-1.0..=1.0).contains(&hi));
+    let s = Tensor::zeros((2, cfg.sentence_dim), DType::F32, &Device::Cpu).unwrap();
+    assert_eq!(enc.encode_t(&img, &s, false).unwrap().dims(), &[2, cfg.out_dim]);
+}
