@@ -19,11 +19,12 @@ pub enum SimError {
         source: std::io::Error,
     },
     /// The URDF text is not well-formed XML or does not deserialize into a `<robot>`.
-    #[error("malformed URDF `{file}`: element `{element}`: {message}")]
+    #[error("malformed URDF `{file}`: {element}: {message}")]
     UrdfParse {
         /// The file (or `"<embedded ur5.urdf>"` for the built-in robot).
         file: String,
-        /// The element the parser was reading (`robot` when it cannot tell).
+        /// The first element that does not parse on its own, e.g. ``joint `elbow_joint` ``
+        /// (`<robot>` when the document structure itself is broken).
         element: String,
         /// The parser's message.
         message: String,

@@ -169,16 +169,10 @@ impl Robot {
 
     /// Parses URDF text; `file` is used in error messages only.
     pub fn from_urdf_str(text: &str, file: &str) -> Result<Self, SimError> {
-        let urdf = urdf_rs::read_from_string(text).map_err(|e| {
-            let message = e.to_string();
-            // serde-xml-rs messages mention the element they failed in as `... <name> ...`
-            // or "missing field `x`"; we cannot recover more structure than that.
-            let element = guess_element(&message);
-            SimError::UrdfParse {
-                file: file.to_string(),
-                element,
-                message,
-            }
+        let urdf = urdf_rs::read_from_string(text).map_err(|e| SimError::UrdfParse {
+            file: file.to_string(),
+            element: locate_bad_element(text),
+            message: e.to_string(),
         })?;
         build(&urdf, file)
     }
@@ -442,23 +436,49 @@ impl Robot {
     }
 }
 
-/// Pulls an element name out of a parser message, falling back to `robot`.
-fn guess_element(message: &str) -> String {
-    for key in [
-        "link",
-        "joint",
-        "origin",
-        "axis",
-        "limit",
-        "geometry",
-        "collision",
-        "visual",
-    ] {
-        if message.contains(&format!("`{key}`")) || message.contains(&format!("<{key}")) {
-            return key.to_string();
+/// Finds the first top-level `<link>` or `<joint>` element that does not parse on its own
+/// (urdf-rs' messages carry no location), e.g. ``joint `elbow_joint` ``; `<robot>` when every
+/// element parses alone (the document structure itself is broken).
+fn locate_bad_element(text: &str) -> String {
+    let mut blocks: Vec<(usize, &str, &str)> = Vec::new();
+    for tag in ["link", "joint"] {
+        let open = format!("<{tag}");
+        let close = format!("</{tag}>");
+        let mut from = 0;
+        while let Some(i) = text[from..].find(&open).map(|i| i + from) {
+            let after = text[i + open.len()..].chars().next();
+            from = i + open.len();
+            if !matches!(after, Some(c) if c.is_whitespace() || c == '>' || c == '/') {
+                continue;
+            }
+            let Some(gt) = text[i..].find('>').map(|g| g + i) else {
+                break;
+            };
+            let end = if text[..gt].ends_with('/') {
+                gt + 1
+            } else {
+                match text[gt..].find(&close) {
+                    Some(c) => gt + c + close.len(),
+                    None => text.len(),
+                }
+            };
+            blocks.push((i, tag, &text[i..end]));
+            from = end.max(from);
         }
     }
-    "robot".to_string()
+    blocks.sort_by_key(|b| b.0);
+    for (_, tag, block) in blocks {
+        let probe = format!("<robot name=\"probe\">{block}</robot>");
+        if urdf_rs::read_from_string(&probe).is_err() {
+            let name = block
+                .split("name=\"")
+                .nth(1)
+                .and_then(|r| r.split('"').next())
+                .unwrap_or("?");
+            return format!("{tag} `{name}`");
+        }
+    }
+    "<robot>".to_string()
 }
 
 fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
@@ -477,7 +497,7 @@ fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
         }
     }
     if urdf.links.is_empty() {
-        return Err(err("robot".into(), "no <link> elements".into()));
+        return Err(err("<robot>".into(), "no <link> elements".into()));
     }
     // child link -> joint
     let mut parent_joint: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
@@ -515,7 +535,7 @@ fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
         .collect();
     if roots.len() != 1 {
         return Err(err(
-            "robot".into(),
+            "<robot>".into(),
             format!("expected exactly one root link, found {roots:?}"),
         ));
     }
@@ -533,7 +553,7 @@ fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
         path.push(*j);
         cur = j.parent.link.as_str();
         if path.len() > urdf.joints.len() {
-            return Err(err("robot".into(), "kinematic loop".into()));
+            return Err(err("<robot>".into(), "kinematic loop".into()));
         }
     }
     path.reverse();
@@ -630,7 +650,7 @@ fn build(urdf: &urdf_rs::Robot, file: &str) -> Result<Robot, SimError> {
             chain.push(j);
             cur = j.parent.link.as_str();
             if chain.len() > urdf.joints.len() {
-                return Err(err("robot".into(), "kinematic loop".into()));
+                return Err(err("<robot>".into(), "kinematic loop".into()));
             }
         }
         chain.reverse();
