@@ -37,6 +37,18 @@ fn bench(c: &mut Criterion) {
             black_box(render(&scenes[i], &cam))
         })
     });
+    let cam96 = CameraConfig {
+        width: 96,
+        height: 96,
+        ..CameraConfig::default()
+    };
+    let mut i = 0usize;
+    c.bench_function("render_96x96", |b| {
+        b.iter(|| {
+            i = (i + 1) % 64;
+            black_box(render(&scenes[i], &cam96))
+        })
+    });
     let mut i = 0usize;
     c.bench_function("physics_execute", |b| {
         b.iter(|| {

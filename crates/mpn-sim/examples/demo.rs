@@ -6,7 +6,10 @@
 //! success rate and timings (this is how the success rate in the crate docs is measured).
 
 use clap::Parser;
-use mpn_sim::{demonstrate, execute, sample_scene, Condition, DemoConfig, Robot, SceneSpec};
+use mpn_sim::{
+    demonstrate, execute, mark_point, render, sample_scene, save_png, CameraConfig, Condition,
+    DemoConfig, Marker, Robot, SceneSpec,
+};
 
 #[derive(Parser)]
 struct Args {
@@ -25,6 +28,10 @@ struct Args {
     /// Trajectory samples T.
     #[arg(long)]
     steps: Option<usize>,
+    /// Write the scene render with the target centre (ring) and the landing point (cross)
+    /// marked to this PNG (only with `--count 1`).
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -73,6 +80,21 @@ fn main() -> anyhow::Result<()> {
         if out.success {
             ok += 1;
             max_err = max_err.max(out.target_error_cm);
+        }
+        if let (Some(path), 1) = (&args.out, args.count) {
+            let cam = CameraConfig::default();
+            let mut img = render(&scene, &cam);
+            let b = scene.target_bowl();
+            mark_point(
+                &mut img,
+                &cam,
+                [b.x, b.y, 0.0],
+                Marker::Ring,
+                3.0,
+                [255, 255, 255],
+            );
+            mark_point(&mut img, &cam, out.landing, Marker::Cross, 3.0, [0, 0, 0]);
+            save_png(&img, path)?;
         }
         if args.count == 1 || !out.success {
             let landed = out.landed_in.map_or("null".to_string(), |i| i.to_string());
