@@ -25,7 +25,7 @@
 //! implemented (f32 and f64); elsewhere [`conv2d_fused`] falls back to candle's `conv2d`.
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, CustomOp3, DType, Layout, Shape, Tensor, WithDType};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Shape, Tensor, WithDType};
 use rayon::prelude::*;
 
 
@@ -81,6 +81,9 @@ impl Im2ColGeometry {
         if self.stride == 0 || self.kernel_h == 0 || self.kernel_w == 0 {
             candle_core::bail!("im2col: stride and kernel must be positive, got {self:?}")
         }
+        if self.channels == 0 || self.height == 0 || self.width == 0 {
+            candle_core::bail!("im2col: empty image, {self:?}")
+        }
         if self.height + 2 * self.padding < self.kernel_h
             || self.width + 2 * self.padding < self.kernel_w
         {
@@ -96,15 +99,6 @@ impl Im2ColGeometry {
             candle_core::bail!("im2col: image {shape:?} does not match {self:?}")
         }
         Ok(b)
-    }
-
-    /// Images per chunk for element size `elem` bytes: about [`CHUNK_BYTES`] of columns, but
-    /// at least two chunks per thread when the batch allows it.
-    fn chunk(&self, batch: usize, elem: usize) -> usize {
-        let per_image = (self.rows() * self.out_h() * self.out_w() * elem).max(1);
-        let by_cache = (CHUNK_BYTES / per_image).max(1);
-        let by_threads = batch.div_ceil(2 * rayon::current_num_threads()).max(1);
-        by_cache.min(by_threads)
     }
 }
 
@@ -228,16 +222,13 @@ fn im2col<T: Float>(x: &[T], bc: usize, g: &Im2ColGeometry, par: bool) -> Vec<T>
     cols
 }
 
-/// Sequential im2col of the `bc` images in `x` into a `(K [+ 1], bc·N)` matrix, written once
-/// (no zero pre-fill); with `ones_row` a last row of ones is appended (for the bias gradient).
-fn im2col_seq<T: Float>(x: &[T], bc: usize, g: &Im2ColGeometry, ones_row: bool) -> Vec<T> {
+/// Appends the sequential im2col of the `bc` images in `x` (`(bc, C, H, W)`) to `cols`:
+/// `K` rows of `bc·N` values each, every value written exactly once (no zero pre-fill).
+fn im2col_append<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeometry) {
     let (h, w, kh, kw, s, p) = (
         g.height, g.width, g.kernel_h, g.kernel_w, g.stride, g.padding,
     );
     let (hw, oh_n, ow_n) = (h * w, g.out_h(), g.out_w());
-    let n = oh_n * ow_n;
-    let total = (g.rows() + usize::from(ones_row)) * bc * n;
-    let mut cols: Vec<T> = Vec::with_capacity(total);
     let zero = T::default();
     let k2 = kh * kw;
     for r in 0..g.rows() {
@@ -257,16 +248,16 @@ fn im2col_seq<T: Float>(x: &[T], bc: usize, g: &Im2ColGeometry, ones_row: bool) 
                 if s == 1 {
                     cols.extend_from_slice(&src[iw0..iw0 + (hi - lo)]);
                 } else {
-                    cols.extend(src[iw0..].iter().step_by(s).take(hi - lo).copied());
+                    let start = cols.len();
+                    cols.resize(start + (hi - lo), zero);
+                    for (d, v) in cols[start..].iter_mut().zip(src[iw0..].chunks(s)) {
+                        *d = v[0];
+                    }
                 }
                 cols.resize(cols.len() + (ow_n - hi), zero);
             }
         }
     }
-    if ones_row {
-        cols.resize(total, T::one());
-    }
-    cols
 }
 
 /// col2im of a `(K, bc·N)` matrix into `dx` (`(bc, C, H, W)`, pre-zeroed); parallel over
@@ -367,49 +358,100 @@ impl CustomOp1 for Col2Im {
     }
 }
 
-/// The fused convolution `(x, w, bias) → [relu](conv(x, w) + bias)` as one custom op.
+/// One input of [`conv2d_sum`]: the image `x` `(B, C_in, H, W)` convolved with the kernel `w`
+/// `(C_out, C_in, k_h, k_w)` at `stride` with zero `padding` (both axes; dilation 1, one group).
 #[derive(Debug, Clone, Copy)]
-struct Conv2dOp {
-    g: Im2ColGeometry,
+pub struct ConvInput<'a> {
+    /// The image batch `(B, C_in, H, W)`.
+    pub x: &'a Tensor,
+    /// The kernel `(C_out, C_in, k_h, k_w)`.
+    pub w: &'a Tensor,
+    /// Stride on both axes (≥ 1).
+    pub stride: usize,
+    /// Zero padding on both axes and sides.
+    pub padding: usize,
+}
+
+/// The fused op on inputs `x_1 … x_t` (`t` = 1 or 2) and the stacked weight
+/// `W = [W_1 | … | W_t | bias]` of shape `(C_out, K_1 + … + K_t + 1)`.
+#[derive(Debug, Clone)]
+struct SumConvOp {
+    geoms: Vec<Im2ColGeometry>,
     c_out: usize,
     relu: bool,
 }
 
-impl Conv2dOp {
-    fn fwd<T: Float>(&self, x: &[T], b: usize, w: &[T], bias: &[T]) -> candle_core::Result<Vec<T>> {
-        let (g, c_out) = (&self.g, self.c_out);
-        let (hw, n, k) = (g.height * g.width, g.out_h() * g.out_w(), g.rows());
+/// Borrows the contiguous CPU slices of several tensors at once.
+fn slices_of<'a, T: Float>(
+    guards: &'a [(candle_core::StorageRef<'a>, &'a Layout)],
+) -> candle_core::Result<Vec<&'a [T]>> {
+    guards
+        .iter()
+        .map(|(st, l)| match &**st {
+            candle_core::Storage::Cpu(cs) => contiguous::<T>(cs, l, "mpn-conv2d"),
+            _ => candle_core::bail!("mpn-conv2d: CPU tensors only"),
+        })
+        .collect()
+}
+
+impl SumConvOp {
+    /// Rows of the stacked column matrix, `K_1 + … + K_t + 1` (the last one is all ones).
+    fn k_total(&self) -> usize {
+        self.geoms.iter().map(Im2ColGeometry::rows).sum::<usize>() + 1
+    }
+
+    /// Output pixels per image, `N`.
+    fn n(&self) -> usize {
+        self.geoms[0].out_h() * self.geoms[0].out_w()
+    }
+
+    /// Images per chunk: about [`CHUNK_BYTES`] of columns, at least two chunks per thread.
+    fn chunk(&self, b: usize, elem: usize) -> usize {
+        let per_image = (self.k_total() * self.n() * elem).max(1);
+        let by_cache = (CHUNK_BYTES / per_image).max(1);
+        let by_threads = b.div_ceil(2 * rayon::current_num_threads()).max(1);
+        by_cache.min(by_threads)
+    }
+
+    /// The stacked column matrix `(K_total, bc·N)` of images `b0 .. b0 + bc` of every input.
+    fn cols<T: Float>(&self, xs: &[&[T]], b0: usize, bc: usize) -> Vec<T> {
+        let total = self.k_total() * bc * self.n();
+        let mut cols = Vec::with_capacity(total);
+        for (x, g) in xs.iter().zip(&self.geoms) {
+            let img = g.channels * g.height * g.width;
+            im2col_append(&mut cols, &x[b0 * img..(b0 + bc) * img], bc, g);
+        }
+        cols.resize(total, T::one());
+        cols
+    }
+
+    fn fwd<T: Float>(&self, xs: &[&[T]], b: usize, w: &[T]) -> candle_core::Result<Vec<T>> {
+        let (c_out, n, kt) = (self.c_out, self.n(), self.k_total());
         let mut out = vec![T::default(); b * c_out * n];
         if out.is_empty() {
             return Ok(out);
         }
-        let chunk = g.chunk(b, std::mem::size_of::<T>());
+        let chunk = self.chunk(b, std::mem::size_of::<T>());
         let dev = candle_core::Device::Cpu;
-        let wt = Tensor::from_slice(w, (c_out, k), &dev)?;
+        let wt = Tensor::from_slice(w, (c_out, kt), &dev)?;
         let zero = T::default();
         out.par_chunks_mut(chunk * c_out * n)
             .enumerate()
             .try_for_each(|(ci, out_c)| -> candle_core::Result<()> {
-                let b0 = ci * chunk;
-                let bc = out_c.len() / (c_out * n);
-                let xs = &x[b0 * g.channels * hw..(b0 + bc) * g.channels * hw];
-                let cols = Tensor::from_vec(im2col_seq(xs, bc, g, false), (k, bc * n), &dev)?;
+                let (b0, bc) = (ci * chunk, out_c.len() / (c_out * n));
+                let cols = Tensor::from_vec(self.cols(xs, b0, bc), (kt, bc * n), &dev)?;
                 let y = wt.matmul(&cols)?; // (C_out, bc·N)
                 with_slice::<T, _>(&y, |y| {
                     // out_c is (bc, C_out, N); y is (C_out, bc, N).
                     for (blk, d) in out_c.chunks_exact_mut(n).enumerate() {
                         let (bi, co) = (blk / c_out, blk % c_out);
                         let src = &y[(co * bc + bi) * n..][..n];
-                        let bv = bias[co];
                         if self.relu {
                             for (d, v) in d.iter_mut().zip(src) {
-                                let t = *v + bv;
-                                *d = if t > zero { t } else { zero };
+                                *d = if *v > zero { *v } else { zero };
                             }
                         } else {
-                            for (d, v) in d.iter_mut().zip(src) {
-                                *d = *v + bv;
-                            }
+                            d.copy_from_slice(src);
                         }
                     }
                 })
@@ -417,82 +459,96 @@ impl Conv2dOp {
         Ok(out)
     }
 
-    /// Gradients: `dx` as a flat vector (empty when not wanted) and `[dWᵀ; dbᵀ]` as one
-    /// `(K + 1, C_out)` tensor (when `want_dw`).
+    /// Input gradients (empty where not wanted) and `dWᵀ` `(K_total, C_out)` (if `want_w`).
     fn bwd_cpu<T: Float>(
         &self,
-        x: &Tensor,
+        xs: &[&Tensor],
         w: &Tensor,
         res: &Tensor,
         dy: &Tensor,
-        want_dx: bool,
-        want_dw: bool,
-    ) -> candle_core::Result<(Vec<T>, Option<Tensor>)> {
-        let (g, c_out) = (&self.g, self.c_out);
-        let (hw, n, k) = (g.height * g.width, g.out_h() * g.out_w(), g.rows());
-        let b = x.dim(0)?;
-        let chunk = g.chunk(b, std::mem::size_of::<T>());
+        want_x: &[bool],
+        want_w: bool,
+    ) -> candle_core::Result<(Vec<Vec<T>>, Option<Tensor>)> {
+        let (c_out, n, kt) = (self.c_out, self.n(), self.k_total());
+        let b = res.dim(0)?;
+        let chunk = self.chunk(b, std::mem::size_of::<T>());
         let n_chunks = b.div_ceil(chunk);
         let dev = candle_core::Device::Cpu;
-        let wt = w.detach().reshape((c_out, k))?.t()?.contiguous()?; // (K, C_out)
-        let mut dx = vec![T::default(); if want_dx { b * g.channels * hw } else { 0 }];
-        let mut dx_chunks: Vec<Option<&mut [T]>> = if want_dx {
-            dx.chunks_mut(chunk * g.channels * hw).map(Some).collect()
-        } else {
-            (0..n_chunks).map(|_| None).collect()
-        };
         let zero = T::default();
-        let (x, res, dy) = (x.detach(), res.detach(), dy.detach());
-        let parts: Vec<Option<Tensor>> = with_slice::<T, _>(&x, |x| {
-            with_slice::<T, _>(&res, |res| {
-                with_slice::<T, _>(&dy, |dy| {
-                    dx_chunks
-                        .par_iter_mut()
-                        .enumerate()
-                        .map(|(ci, dx_c)| -> candle_core::Result<Option<Tensor>> {
-                            let b0 = ci * chunk;
-                            let bc = chunk.min(b - b0);
-                            let mut d: Vec<T> = Vec::with_capacity(c_out * bc * n);
-                            for co in 0..c_out {
-                                for bi in 0..bc {
-                                    let off = ((b0 + bi) * c_out + co) * n;
-                                    let gy = &dy[off..][..n];
-                                    if self.relu {
-                                        let r = &res[off..][..n];
-                                        d.extend(gy.iter().zip(r).map(|(g, r)| {
-                                            if *r > zero {
-                                                *g
-                                            } else {
-                                                zero
-                                            }
-                                        }));
-                                    } else {
-                                        d.extend_from_slice(gy);
-                                    }
-                                }
-                            }
-                            let d = Tensor::from_vec(d, (c_out, bc * n), &dev)?;
-                            let dwt = if want_dw {
-                                let xs = &x[b0 * g.channels * hw..(b0 + bc) * g.channels * hw];
-                                let cols = Tensor::from_vec(
-                                    im2col_seq(xs, bc, g, true),
-                                    (k + 1, bc * n),
-                                    &dev,
-                                )?;
-                                Some(cols.matmul(&d.t()?)?) // (K + 1, C_out): dWᵀ and db
-                            } else {
-                                None
-                            };
-                            if let Some(dx_c) = dx_c {
-                                let dcols = wt.matmul(&d)?; // (K, bc·N)
-                                with_slice::<T, _>(&dcols, |dc| col2im(dc, bc, g, dx_c, false))?;
-                            }
-                            Ok(dwt)
-                        })
-                        .collect::<candle_core::Result<Vec<_>>>()
-                })
+        // Wᵀ split by input: rows row0 .. row0 + K_i of the (K_total, C_out) matrix.
+        let wt = w.detach().t()?.contiguous()?;
+        let mut wt_parts = Vec::with_capacity(self.geoms.len());
+        let mut row0 = 0;
+        for g in &self.geoms {
+            wt_parts.push(wt.narrow(0, row0, g.rows())?.contiguous()?);
+            row0 += g.rows();
+        }
+        let mut dxs: Vec<Vec<T>> = self
+            .geoms
+            .iter()
+            .zip(want_x)
+            .map(|(g, &want)| {
+                let len = if want { b * g.channels * g.height * g.width } else { 0 };
+                vec![zero; len]
             })
-        })????;
+            .collect();
+        let (res, dy) = (res.detach().contiguous()?, dy.detach().contiguous()?);
+        let xs: Vec<Tensor> = xs
+            .iter()
+            .map(|x| x.detach().contiguous())
+            .collect::<candle_core::Result<_>>()?;
+        let mut guards = vec![res.storage_and_layout(), dy.storage_and_layout()];
+        guards.extend(xs.iter().map(Tensor::storage_and_layout));
+        let sl = slices_of::<T>(&guards)?;
+        let (res, dy, xs) = (sl[0], sl[1], &sl[2..]);
+
+        let mut per_chunk: Vec<Vec<Option<&mut [T]>>> = (0..n_chunks).map(|_| Vec::new()).collect();
+        for (dx, g) in dxs.iter_mut().zip(&self.geoms) {
+            if dx.is_empty() {
+                per_chunk.iter_mut().for_each(|pc| pc.push(None));
+            } else {
+                let size = chunk * g.channels * g.height * g.width;
+                for (pc, part) in per_chunk.iter_mut().zip(dx.chunks_mut(size)) {
+                    pc.push(Some(part));
+                }
+            }
+        }
+        let parts = per_chunk
+            .par_iter_mut()
+            .enumerate()
+            .map(|(ci, dx_c)| -> candle_core::Result<Option<Tensor>> {
+                let (b0, bc) = (ci * chunk, chunk.min(b - ci * chunk));
+                // dy' = [masked] dy of the chunk as (C_out, bc·N).
+                let mut d: Vec<T> = Vec::with_capacity(c_out * bc * n);
+                for co in 0..c_out {
+                    for bi in 0..bc {
+                        let off = ((b0 + bi) * c_out + co) * n;
+                        let gy = &dy[off..][..n];
+                        if self.relu {
+                            let r = &res[off..][..n];
+                            d.extend(gy.iter().zip(r).map(|(g, r)| if *r > zero { *g } else { zero }));
+                        } else {
+                            d.extend_from_slice(gy);
+                        }
+                    }
+                }
+                let d = Tensor::from_vec(d, (c_out, bc * n), &dev)?;
+                let dwt = if want_w {
+                    let cols = Tensor::from_vec(self.cols(xs, b0, bc), (kt, bc * n), &dev)?;
+                    Some(cols.matmul(&d.t()?)?) // (K_total, C_out)
+                } else {
+                    None
+                };
+                for ((g, wt_i), dx) in self.geoms.iter().zip(&wt_parts).zip(dx_c.iter_mut()) {
+                    if let Some(dx) = dx {
+                        let dcols = wt_i.matmul(&d)?; // (K_i, bc·N)
+                        with_slice::<T, _>(&dcols, |dc| col2im(dc, bc, g, dx, false))?;
+                    }
+                }
+                Ok(dwt)
+            })
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        drop(per_chunk);
         let mut dwt: Option<Tensor> = None;
         for p in parts.into_iter().flatten() {
             dwt = Some(match dwt {
@@ -500,13 +556,104 @@ impl Conv2dOp {
                 Some(acc) => (acc + p)?,
             });
         }
-        Ok((dx, dwt))
+        Ok((dxs, dwt))
+    }
+
+    fn cpu_fwd_any(
+        &self,
+        ins: &[(&CpuStorage, &Layout)],
+        w: (&CpuStorage, &Layout),
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let name = "mpn-conv2d";
+        let b = self.geoms[0].batch(ins[0].1.shape())?;
+        for ((_, l), g) in ins.iter().zip(&self.geoms) {
+            if g.batch(l.shape())? != b {
+                candle_core::bail!("{name}: inputs have different batch sizes")
+            }
+        }
+        let g = &self.geoms[0];
+        let shape = Shape::from((b, self.c_out, g.out_h(), g.out_w()));
+        macro_rules! run {
+            ($t:ty, $variant:ident) => {{
+                let xs = ins
+                    .iter()
+                    .map(|(s, l)| contiguous::<$t>(s, l, name))
+                    .collect::<candle_core::Result<Vec<_>>>()?;
+                CpuStorage::$variant(self.fwd(&xs, b, contiguous::<$t>(w.0, w.1, name)?)?)
+            }};
+        }
+        let out = match w.0 {
+            CpuStorage::F32(_) => run!(f32, F32),
+            CpuStorage::F64(_) => run!(f64, F64),
+            s => candle_core::bail!("{name}: unsupported dtype {:?}", s.dtype()),
+        };
+        Ok((out, shape))
+    }
+
+    /// Gradients of every input (`None` where not tracked) and of the stacked weight.
+    fn bwd_any(
+        &self,
+        xs: &[&Tensor],
+        w: &Tensor,
+        res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Vec<Option<Tensor>>, Option<Tensor>)> {
+        let want_x: Vec<bool> = xs.iter().map(|x| x.track_op()).collect();
+        let want_w = w.track_op();
+        let dev = candle_core::Device::Cpu;
+        macro_rules! run {
+            ($t:ty) => {{
+                let (dxs, dwt) = self.bwd_cpu::<$t>(xs, w, res, dy, &want_x, want_w)?;
+                let dxs = dxs
+                    .into_iter()
+                    .zip(xs)
+                    .zip(&want_x)
+                    .map(|((v, x), &want)| {
+                        want.then(|| Tensor::from_vec(v, x.shape(), &dev)).transpose()
+                    })
+                    .collect::<candle_core::Result<Vec<_>>>()?;
+                let dw = dwt.map(|t| t.t()?.contiguous()).transpose()?;
+                Ok((dxs, dw))
+            }};
+        }
+        match dy.dtype() {
+            DType::F32 => run!(f32),
+            DType::F64 => run!(f64),
+            dt => candle_core::bail!("mpn-conv2d: unsupported dtype {dt:?}"),
+        }
     }
 }
 
-impl CustomOp3 for Conv2dOp {
+impl CustomOp2 for SumConvOp {
     fn name(&self) -> &'static str {
         "mpn-conv2d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        self.cpu_fwd_any(&[(s1, l1)], (s2, l2))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let (mut dxs, dw) = self.bwd_any(&[x], w, res, dy)?;
+        Ok((dxs.pop().flatten(), dw))
+    }
+}
+
+impl CustomOp3 for SumConvOp {
+    fn name(&self) -> &'static str {
+        "mpn-conv2d-sum"
     }
 
     fn cpu_fwd(
@@ -518,71 +665,112 @@ impl CustomOp3 for Conv2dOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let g = &self.g;
-        let b = g.batch(l1.shape())?;
-        let shape = Shape::from((b, self.c_out, g.out_h(), g.out_w()));
-        let name = "mpn-conv2d";
-        let out = match (s1, s2, s3) {
-            (CpuStorage::F32(_), CpuStorage::F32(_), CpuStorage::F32(_)) => {
-                CpuStorage::F32(self.fwd(
-                    contiguous::<f32>(s1, l1, name)?,
-                    b,
-                    contiguous::<f32>(s2, l2, name)?,
-                    contiguous::<f32>(s3, l3, name)?,
-                )?)
-            }
-            (CpuStorage::F64(_), CpuStorage::F64(_), CpuStorage::F64(_)) => {
-                CpuStorage::F64(self.fwd(
-                    contiguous::<f64>(s1, l1, name)?,
-                    b,
-                    contiguous::<f64>(s2, l2, name)?,
-                    contiguous::<f64>(s3, l3, name)?,
-                )?)
-            }
-            _ => candle_core::bail!(
-                "{name}: unsupported dtypes {:?}, {:?}, {:?}",
-                s1.dtype(),
-                s2.dtype(),
-                s3.dtype()
-            ),
-        };
-        Ok((out, shape))
+        self.cpu_fwd_any(&[(s1, l1), (s2, l2)], (s3, l3))
     }
 
     fn bwd(
         &self,
-        x: &Tensor,
+        x1: &Tensor,
+        x2: &Tensor,
         w: &Tensor,
-        bias: &Tensor,
         res: &Tensor,
         dy: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (want_dx, want_dw, want_db) = (x.track_op(), w.track_op(), bias.track_op());
-        let dev = candle_core::Device::Cpu;
-        let k = self.g.rows();
-        macro_rules! run {
-            ($t:ty) => {{
-                let (dx, dwt) = self.bwd_cpu::<$t>(x, w, res, dy, want_dx, want_dw || want_db)?;
-                let dx = if want_dx {
-                    Some(Tensor::from_vec(dx, x.shape(), &dev)?)
-                } else {
-                    None
-                };
-                let (dw, db) = match dwt {
-                    Some(t) if want_dw || want_db => (
-                        Some(t.narrow(0, 0, k)?.t()?.reshape(w.shape())?).filter(|_| want_dw),
-                        Some(t.narrow(0, k, 1)?.reshape(self.c_out)?).filter(|_| want_db),
-                    ),
-                    _ => (None, None),
-                };
-                Ok((dx, dw, db))
-            }};
+        let (dxs, dw) = self.bwd_any(&[x1, x2], w, res, dy)?;
+        let mut it = dxs.into_iter();
+        Ok((it.next().flatten(), it.next().flatten(), dw))
+    }
+}
+
+/// `[relu](Σ_i conv2d(x_i, w_i) + bias)` for one or two inputs whose convolutions land on the
+/// same output grid, in one custom op and one matmul per chunk (the column matrices of the
+/// inputs are stacked, the bias is a row of ones). Output `(B, C_out, H_out, W_out)`.
+/// Differentiable in every `x_i`, `w_i` and `bias` (first order: the gradients themselves are
+/// not differentiable again).
+///
+/// The residual block of [`crate::ResidualEncoder`] uses it for
+/// `relu(conv3×3(h) + conv1×1,stride 2(x) + b)`.
+///
+/// On the CPU with f32/f64 this is the chunked im2col + matmul op of the module docs; on other
+/// devices or dtypes it is the sum of candle `conv2d`s followed by the bias and the ReLU.
+pub fn conv2d_sum(
+    inputs: &[ConvInput<'_>],
+    bias: Option<&Tensor>,
+    relu: bool,
+) -> candle_core::Result<Tensor> {
+    if inputs.is_empty() || inputs.len() > 2 {
+        candle_core::bail!("conv2d_sum: 1 or 2 inputs, got {}", inputs.len())
+    }
+    let mut geoms = Vec::with_capacity(inputs.len());
+    let mut c_out = None;
+    let mut grid = None;
+    let mut batch = None;
+    for inp in inputs {
+        let (b, c_in, h, wd) = inp.x.dims4()?;
+        let (co, c_in_w, kh, kw) = inp.w.dims4()?;
+        if c_in != c_in_w {
+            candle_core::bail!(
+                "conv2d: input {:?} has {c_in} channels but the kernel {:?} expects {c_in_w}",
+                inp.x.shape(),
+                inp.w.shape()
+            )
         }
-        match dy.dtype() {
-            DType::F32 => run!(f32),
-            DType::F64 => run!(f64),
-            dt => candle_core::bail!("mpn-conv2d: unsupported dtype {dt:?}"),
+        let g = Im2ColGeometry {
+            channels: c_in,
+            height: h,
+            width: wd,
+            kernel_h: kh,
+            kernel_w: kw,
+            stride: inp.stride,
+            padding: inp.padding,
+        };
+        g.check()?;
+        if *c_out.get_or_insert(co) != co
+            || *grid.get_or_insert((g.out_h(), g.out_w())) != (g.out_h(), g.out_w())
+            || *batch.get_or_insert(b) != b
+        {
+            candle_core::bail!("conv2d_sum: the inputs' batch, C_out or output grid differ")
         }
+        geoms.push(g);
+    }
+    let c_out = c_out.unwrap_or(0);
+    let (x0, dtype, dev) = (inputs[0].x, inputs[0].x.dtype(), inputs[0].x.device());
+    if let Some(b) = bias {
+        if b.dims() != [c_out] {
+            candle_core::bail!("conv2d: bias {:?} should be ({c_out},)", b.shape())
+        }
+    }
+    if !dev.is_cpu() || !matches!(dtype, DType::F32 | DType::F64) {
+        let mut y = x0.zeros_like()?;
+        let mut first = true;
+        for inp in inputs {
+            let t = inp.x.conv2d(inp.w, inp.padding, inp.stride, 1, 1)?;
+            y = if first { t } else { (y + t)? };
+            first = false;
+        }
+        if let Some(b) = bias {
+            y = y.broadcast_add(&b.reshape((1, c_out, 1, 1))?)?;
+        }
+        return if relu { y.relu() } else { Ok(y) };
+    }
+    let mut parts = Vec::with_capacity(inputs.len() + 1);
+    for (inp, g) in inputs.iter().zip(&geoms) {
+        parts.push(inp.w.reshape((c_out, g.rows()))?);
+    }
+    parts.push(match bias {
+        Some(b) => b.reshape((c_out, 1))?,
+        None => Tensor::zeros((c_out, 1), dtype, dev)?,
+    });
+    let w = Tensor::cat(&parts, 1)?.contiguous()?;
+    let op = SumConvOp {
+        geoms,
+        c_out,
+        relu,
+    };
+    match inputs {
+        [a] => a.x.contiguous()?.apply_op2(&w, op),
+        [a, b] => a.x.contiguous()?.apply_op3(&b.x.contiguous()?, &w, op),
+        _ => unreachable!("checked above"),
     }
 }
 
@@ -593,7 +781,7 @@ pub struct ConvOptions {
     pub stride: usize,
     /// Zero padding on both axes and sides.
     pub padding: usize,
-    /// Apply a ReLU to the output (fused: no extra pass, and its backward reuses the output).
+    /// Apply a ReLU to the output (fused: no extra pass; its backward reuses the output).
     pub relu: bool,
 }
 
@@ -607,69 +795,26 @@ impl Default for ConvOptions {
     }
 }
 
-/// `[relu](conv2d(x, w) + bias)` in one custom op: `x` `(B, C_in, H, W)`,
-/// `w` `(C_out, C_in, k_h, k_w)`, `bias` `(C_out,)` → `(B, C_out, H_out, W_out)`;
-/// dilation 1, one group. Differentiable in `x`, `w` and `bias` (first order: the gradients
-/// themselves are not differentiable again).
-///
-/// On the CPU with f32/f64 this is the chunked im2col + matmul custom op of the module docs;
-/// on other devices or dtypes it is candle's `conv2d` followed by the bias and the ReLU.
+/// `[relu](conv2d(x, w) + bias)`: `x` `(B, C_in, H, W)`, `w` `(C_out, C_in, k_h, k_w)`,
+/// `bias` `(C_out,)` → `(B, C_out, H_out, W_out)`. [`conv2d_sum`] with one input.
 pub fn conv2d_fused(
     x: &Tensor,
     w: &Tensor,
     bias: Option<&Tensor>,
     opt: ConvOptions,
 ) -> candle_core::Result<Tensor> {
-    let (_, c_in, h, wd) = x.dims4()?;
-    let (c_out, c_in_w, kh, kw) = w.dims4()?;
-    if c_in != c_in_w {
-        candle_core::bail!(
-            "conv2d: input {:?} has {c_in} channels but the kernel {:?} expects {c_in_w}",
-            x.shape(),
-            w.shape()
-        )
-    }
-    if let Some(b) = bias {
-        if b.dims() != [c_out] {
-            candle_core::bail!("conv2d: bias {:?} should be ({c_out},)", b.shape())
-        }
-    }
-    let g = Im2ColGeometry {
-        channels: c_in,
-        height: h,
-        width: wd,
-        kernel_h: kh,
-        kernel_w: kw,
+    let input = ConvInput {
+        x,
+        w,
         stride: opt.stride,
         padding: opt.padding,
     };
-    g.check()?;
-    if !x.device().is_cpu() || !matches!(x.dtype(), DType::F32 | DType::F64) {
-        let mut y = x.conv2d(w, opt.padding, opt.stride, 1, 1)?;
-        if let Some(b) = bias {
-            y = y.broadcast_add(&b.reshape((1, c_out, 1, 1))?)?;
-        }
-        return if opt.relu { y.relu() } else { Ok(y) };
-    }
-    let zeros;
-    let bias = match bias {
-        Some(b) => b.contiguous()?,
-        None => {
-            zeros = Tensor::zeros(c_out, x.dtype(), x.device())?;
-            zeros
-        }
-    };
-    let op = Conv2dOp {
-        g,
-        c_out,
-        relu: opt.relu,
-    };
-    x.contiguous()?.apply_op3(&w.contiguous()?, &bias, op)
+    conv2d_sum(&[input], bias, opt.relu)
 }
 
 /// 2-D convolution `x (B, C_in, H, W) ⋆ w (C_out, C_in, k_h, k_w)` → `(B, C_out, H_out, W_out)`
 /// with equal stride and zero padding on both axes: the same result as candle's
-/// `x.conv2d(w, padding, stride, 1, 1)`, differentiable in `x` and `w`. See [`conv2d_fused`].
+/// `x.conv2d(w, padding, stride, 1, 1)`, differentiable in `x` and `w`. See [`conv2d_sum`].
 pub fn conv2d(
     x: &Tensor,
     w: &Tensor,
@@ -763,8 +908,13 @@ mod tests {
             stride: 1,
             padding: 1,
         };
+        let op = SumConvOp {
+            geoms: vec![g],
+            c_out: 16,
+            relu: false,
+        };
         for b in [1, 2, 3, 7, 32, 33] {
-            let c = g.chunk(b, 4);
+            let c = op.chunk(b, 4);
             assert!(c >= 1 && c <= b, "b={b} chunk={c}");
         }
     }

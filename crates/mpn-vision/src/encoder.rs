@@ -1,6 +1,6 @@
 //! The sentence-conditioned residual image encoder.
 
-use crate::conv::{conv2d_fused, ConvOptions};
+use crate::conv::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
 use crate::{Error, Result};
 use candle_core::{Module, ModuleT, Tensor};
 use candle_nn::{Dropout, Linear, VarBuilder};
@@ -232,6 +232,21 @@ impl FastConv2d {
     pub fn weight(&self) -> &Tensor {
         &self.weight
     }
+
+    /// The bias `(C_out,)`.
+    pub fn bias(&self) -> &Tensor {
+        &self.bias
+    }
+
+    /// This layer applied to `x`, as one input of [`conv2d_sum`] (without its bias).
+    pub fn input<'a>(&'a self, x: &'a Tensor) -> ConvInput<'a> {
+        ConvInput {
+            x,
+            w: &self.weight,
+            stride: self.stride,
+            padding: self.padding,
+        }
+    }
 }
 
 /// One residual block: `y = relu(conv2(relu(conv1(x))) + shortcut(x))`, `conv1` 3×3 stride 2,
@@ -255,9 +270,10 @@ impl ResidualBlock {
     /// `x`: `(B, C_in, h, w)` → `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.conv1.forward(x, true)?;
-        let h = self.conv2.forward(&h, false)?;
-        let s = self.shortcut.forward(x, false)?;
-        Ok((h + s)?.relu()?)
+        // conv2(h) + shortcut(x) + both biases, then the ReLU: one fused op, one matmul.
+        let bias = (self.conv2.bias() + self.shortcut.bias())?;
+        let inputs = [self.conv2.input(&h), self.shortcut.input(x)];
+        Ok(conv2d_sum(&inputs, Some(&bias), true)?)
     }
 }
 

@@ -254,3 +254,46 @@ fn bad_arguments_are_errors() {
     let opt = ConvOptions::default();
     assert!(conv2d_fused(&x, &w, Some(&b), opt).is_err(), "bias size");
 }
+
+#[test]
+fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
+    // relu(conv3×3,s1,p1(h) + conv1×1,s2(x) + b): the residual block's second half.
+    use mpn_vision::conv::{conv2d_sum, ConvInput};
+    let dev = Device::Cpu;
+    for (b, c_in, c, hw, relu) in [(5, 3, 4, 9, true), (9, 4, 16, 16, false), (1, 2, 3, 2, true)] {
+        let oh = (hw - 1) / 2 + 1;
+        let x = Var::randn(0f64, 1., (b, c_in, hw, hw), &dev)?;
+        let h = Var::randn(0f64, 1., (b, c, oh, oh), &dev)?;
+        let w2 = Var::randn(0f64, 1., (c, c, 3, 3), &dev)?;
+        let ws = Var::randn(0f64, 1., (c, c_in, 1, 1), &dev)?;
+        let bias = Var::randn(0f64, 1., c, &dev)?;
+        let inputs = [
+            ConvInput { x: &h, w: &w2, stride: 1, padding: 1 },
+            ConvInput { x: &x, w: &ws, stride: 2, padding: 0 },
+        ];
+        let ours = conv2d_sum(&inputs, Some(&bias), relu)?;
+        let mut reference = (h.conv2d(&w2, 1, 1, 1, 1)? + x.conv2d(&ws, 0, 2, 1, 1)?)?
+            .broadcast_add(&bias.reshape((1, c, 1, 1))?)?;
+        if relu {
+            reference = reference.relu()?;
+        }
+        assert!(rel_diff(&ours, &reference) < 1e-10);
+        let r = Tensor::randn(0f64, 1., ours.dims(), &dev)?;
+        let ga = (&ours * &r)?.sum_all()?.backward()?;
+        let gb = (&reference * &r)?.sum_all()?.backward()?;
+        for (name, v) in [("x", &x), ("h", &h), ("w2", &w2), ("ws", &ws), ("bias", &bias)] {
+            let d = rel_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
+            assert!(d < 1e-10, "grad of {name} differs by {d:e}");
+        }
+    }
+    // Mismatched output grids are an error.
+    let x = Tensor::zeros((1, 2, 8, 8), DType::F32, &dev)?;
+    let w = Tensor::zeros((3, 2, 3, 3), DType::F32, &dev)?;
+    let bad = [
+        ConvInput { x: &x, w: &w, stride: 1, padding: 1 },
+        ConvInput { x: &x, w: &w, stride: 2, padding: 1 },
+    ];
+    assert!(conv2d_sum(&bad, None, false).is_err());
+    assert!(conv2d_sum(&[], None, false).is_err());
+    Ok(())
+}
