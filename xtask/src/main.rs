@@ -5,7 +5,12 @@
 
 use clap::{Parser, Subcommand};
 
+mod eval;
 mod gen_data;
+mod pipeline;
+mod run;
+mod scene;
+mod train;
 
 /// Tensor buffers are allocated and freed every training step; mimalloc keeps the pages
 /// mapped instead of returning them to the OS and faulting them back in.
@@ -23,10 +28,25 @@ struct Cli {
 enum Cmd {
     /// Generate a dataset: scenes, scripted demonstrations, images and sentences.
     GenData(gen_data::Args),
+    /// Train an MPN (generates the preset's dataset first if `--data` is absent).
+    Train(train::Args),
+    /// Evaluate a checkpoint in physics on fresh scenes, per condition, with intervals.
+    Eval(eval::Args),
+    /// Print the scene a seed makes.
+    Scene(scene::Args),
+    /// Execute one typed command in a seeded scene.
+    Run(run::Args),
+    /// gen-data → train → eval → report in one command.
+    Pipeline(pipeline::Args),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::GenData(args) => gen_data::run(args),
+        Cmd::Train(args) => train::run(args),
+        Cmd::Eval(args) => eval::run(args),
+        Cmd::Scene(args) => scene::run(args),
+        Cmd::Run(args) => run::run(args),
+        Cmd::Pipeline(args) => pipeline::run(args),
     }
 }
