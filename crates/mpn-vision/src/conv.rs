@@ -29,6 +29,7 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Sh
 use rayon::prelude::*;
 
 
+
 /// Target size in bytes of one chunk's column matrix (the per-core L2 cache is 2 MiB here).
 pub const CHUNK_BYTES: usize = 512 * 1024;
 
@@ -222,39 +223,43 @@ fn im2col<T: Float>(x: &[T], bc: usize, g: &Im2ColGeometry, par: bool) -> Vec<T>
     cols
 }
 
-/// Appends the sequential im2col of the `bc` images in `x` (`(bc, C, H, W)`) to `cols`:
-/// `K` rows of `bc·N` values each, every value written exactly once (no zero pre-fill).
-fn im2col_append<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeometry) {
+/// Sequential im2col of the `bc` images in `x` (`(bc, C, H, W)`) into `cols` (`K` rows of
+/// `bc·N` values, pre-zeroed: padding positions are left untouched).
+fn im2col_into<T: Float>(cols: &mut [T], x: &[T], bc: usize, g: &Im2ColGeometry) {
     let (h, w, kh, kw, s, p) = (
         g.height, g.width, g.kernel_h, g.kernel_w, g.stride, g.padding,
     );
     let (hw, oh_n, ow_n) = (h * w, g.out_h(), g.out_w());
-    let zero = T::default();
+    let n = oh_n * ow_n;
     let k2 = kh * kw;
-    for r in 0..g.rows() {
+    for (r, rows) in cols.chunks_exact_mut(bc * n).enumerate().take(g.rows()) {
         let (c, i, j) = (r / k2, (r / kw) % kh, r % kw);
         let (lo, hi) = valid_cols(w, ow_n, j, s, p);
-        let iw0 = (lo * s + j).saturating_sub(p);
-        for bi in 0..bc {
+        if lo == hi {
+            continue;
+        }
+        let len = hi - lo;
+        let iw0 = lo * s + j - p;
+        // Output rows oh with 0 <= oh·s + i − p < h.
+        let oh_lo = p.saturating_sub(i).div_ceil(s).min(oh_n);
+        let oh_hi = if h + p > i {
+            ((h + p - i - 1) / s + 1).min(oh_n)
+        } else {
+            0
+        };
+        for (bi, dst) in rows.chunks_exact_mut(n).enumerate() {
             let plane = &x[(bi * g.channels + c) * hw..][..hw];
-            for oh in 0..oh_n {
-                let ih = oh * s + i;
-                if ih < p || ih - p >= h || lo == hi {
-                    cols.resize(cols.len() + ow_n, zero);
-                    continue;
-                }
-                let src = &plane[(ih - p) * w..][..w];
-                cols.resize(cols.len() + lo, zero);
+            for oh in oh_lo..oh_hi.max(oh_lo) {
+                let src = &plane[(oh * s + i - p) * w + iw0..];
+                let drow = &mut dst[oh * ow_n + lo..][..len];
                 if s == 1 {
-                    cols.extend_from_slice(&src[iw0..iw0 + (hi - lo)]);
+                    drow.copy_from_slice(&src[..len]);
                 } else {
-                    let start = cols.len();
-                    cols.resize(start + (hi - lo), zero);
-                    for (d, v) in cols[start..].iter_mut().zip(src[iw0..].chunks(s)) {
-                        *d = v[0];
+                    let src = &src[..(len - 1) * s + 1];
+                    for (t, d) in drow.iter_mut().enumerate() {
+                        *d = src[t * s];
                     }
                 }
-                cols.resize(cols.len() + (ow_n - hi), zero);
             }
         }
     }
@@ -415,13 +420,16 @@ impl SumConvOp {
 
     /// The stacked column matrix `(K_total, bc·N)` of images `b0 .. b0 + bc` of every input.
     fn cols<T: Float>(&self, xs: &[&[T]], b0: usize, bc: usize) -> Vec<T> {
-        let total = self.k_total() * bc * self.n();
-        let mut cols = Vec::with_capacity(total);
+        let bn = bc * self.n();
+        let mut cols = vec![T::default(); self.k_total() * bn];
+        let mut rest = &mut cols[..];
         for (x, g) in xs.iter().zip(&self.geoms) {
             let img = g.channels * g.height * g.width;
-            im2col_append(&mut cols, &x[b0 * img..(b0 + bc) * img], bc, g);
+            let (part, tail) = rest.split_at_mut(g.rows() * bn);
+            im2col_into(part, &x[b0 * img..(b0 + bc) * img], bc, g);
+            rest = tail;
         }
-        cols.resize(total, T::one());
+        rest.fill(T::one());
         cols
     }
 
