@@ -1,2 +1,4 @@
 //! Integration tests of the public `mpn-train` API.
 mod optim;
+mod dataset;
+mod instruct;
