@@ -9,9 +9,9 @@ use mpn_train::dataset::{generate, merge, DataPreset, GenOptions, GenReport};
 
 const AFTER_HELP: &str = "\
 Presets (train + validation episodes, image size, episodes per shard):
-  tiny    56 + 8        64x64   16    tests and CI
-  quick   2,000 + 200   96x96   1000  quick experiments
-  paper   20,000 + 2,000 96x96  1000  the paper's data size
+  tiny    56 + 8           64x64   16     tests and CI
+  quick   2,000 + 200      96x96   1,000  quick experiments
+  paper   20,000 + 2,000   96x96   1,000  the paper's data size
 
 Episode i depends only on (--seed, i) and the preset, so parts generated anywhere merge into
 the same bytes. Rerunning a command resumes: complete, checksum-verified shards are skipped.

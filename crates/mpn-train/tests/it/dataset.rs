@@ -112,7 +112,7 @@ fn sharded_generation_merges_into_the_unsharded_dataset() {
     let r1 = gen(&p1, &tiny(0), Some((1, 2)), false).unwrap();
     assert_eq!(r1.generated, vec![1, 3]);
     // Merging only one part is an error that names the missing shards.
-    let e = merge(&[p0.clone()], &t.path().join("half"), false).unwrap_err();
+    let e = merge(std::slice::from_ref(&p0), &t.path().join("half"), false).unwrap_err();
     assert!(err_text(e).contains("[1, 3]"));
     let r = merge(&[p0.clone(), p1.clone()], &merged, false).unwrap();
     assert!(r.manifest_written);
