@@ -1,0 +1,331 @@
+//! The `SentenceEncoder` seam and the n-gram CNN sentence encoder.
+
+use crate::{Error, Result};
+use candle_core::{DType, Module, ModuleT, Tensor};
+use candle_nn::{Dropout, Linear, VarBuilder};
+use serde::{Deserialize, Serialize};
+
+/// Token ids → sentence embedding.
+pub trait SentenceEncoder {
+    /// `ids`: `(B, l_s)` u32 token ids (see [`crate::Tokenizer`]). Returns the sentence
+    /// embedding `(B, e_s)` with `e_s = self.dim()`. Dropout is active only when `train`.
+    fn encode_t(&self, ids: &Tensor, train: bool) -> Result<Tensor>;
+
+    /// `e_s`, the width of the sentence embedding.
+    fn dim(&self) -> usize;
+}
+
+/// Activation of the output perceptron.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// `max(x, 0)`.
+    Relu,
+    /// `tanh(x)`.
+    Tanh,
+    /// `x`.
+    Identity,
+}
+
+impl Activation {
+    /// Applies the activation.
+    pub fn apply(self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        match self {
+            Self::Relu => xs.relu(),
+            Self::Tanh => xs.tanh(),
+            Self::Identity => Ok(xs.clone()),
+        }
+    }
+}
+
+/// Configuration of [`NgramCnn`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NgramCnnConfig {
+    /// Sentence length `l_s` (must equal the tokenizer's).
+    pub sentence_len: usize,
+    /// Word-vector width `l_w` (50 for the shipped GloVe subset).
+    pub embedding_dim: usize,
+    /// Filter widths `n`: each filter spans `n` consecutive words × the full `l_w`.
+    pub widths: Vec<usize>,
+    /// Filters per width.
+    pub filters: usize,
+    /// Width `e_s` of the sentence embedding.
+    pub out_dim: usize,
+    /// Dropout probability on the pooled features, training only (`0 ≤ p < 1`).
+    pub dropout: f32,
+    /// Activation of the output perceptron.
+    pub activation: Activation,
+}
+
+impl NgramCnnConfig {
+    /// Unit-test size: `l_s` 15, widths 1–4, 8 filters each, `e_s` 16, no dropout.
+    pub fn tiny() -> Self {
+        Self {
+            sentence_len: 15,
+            embedding_dim: 50,
+            widths: vec![1, 2, 3, 4],
+            filters: 8,
+            out_dim: 16,
+            dropout: 0.0,
+            activation: Activation::Relu,
+        }
+    }
+
+    /// Fast experiments: 32 filters per width, `e_s` 32, dropout 0.1.
+    pub fn quick() -> Self {
+        Self {
+            filters: 32,
+            out_dim: 32,
+            dropout: 0.1,
+            ..Self::tiny()
+        }
+    }
+
+    /// Full runs: 64 filters per width, `e_s` 32, dropout 0.25.
+    pub fn paper() -> Self {
+        Self {
+            filters: 64,
+            dropout: 0.25,
+            ..Self::quick()
+        }
+    }
+
+    /// The named preset `tiny`, `quick` or `paper`.
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "tiny" => Some(Self::tiny()),
+            "quick" => Some(Self::quick()),
+            "paper" => Some(Self::paper()),
+            _ => None,
+        }
+    }
+
+    /// Width of the pooled feature vector, `filters · widths.len()`.
+    pub fn pooled_dim(&self) -> usize {
+        self.filters * self.widths.len()
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field, reason: String| Err(Error::InvalidConfig { field, reason });
+        if self.sentence_len == 0 || self.embedding_dim == 0 {
+            return bad(
+                "sentence_len/embedding_dim",
+                "must be positive".into(),
+            );
+        }
+        if self.widths.is_empty() || self.widths.contains(&0) {
+            return bad("widths", format!("need ≥ 1 positive width: {:?}", self.widths));
+        }
+        if let Some(n) = self.widths.iter().find(|n| **n > self.sentence_len) {
+            return bad(
+                "widths",
+                format!("width {n} exceeds sentence_len {}", self.sentence_len),
+            );
+        }
+        let mut sorted = self.widths.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        if sorted.len() != self.widths.len() {
+            return bad("widths", format!("repeated width in {:?}", self.widths));
+        }
+        if self.filters == 0 || self.out_dim == 0 {
+            return bad("filters/out_dim", "must be positive".into());
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("dropout", format!("must be in [0, 1), got {}", self.dropout));
+        }
+        Ok(())
+    }
+}
+
+/// One bank of `filters` convolutions of width `n`: weight `(filters, n, l_w)`, bias.
+#[derive(Debug, Clone)]
+struct NgramBank {
+    n: usize,
+    /// `(n·l_w, filters)`, ready for the windows matmul.
+    weight_t: Tensor,
+    bias: Tensor,
+}
+
+/// The n-gram CNN sentence encoder (see the crate docs for shapes).
+///
+/// Weight names under its `VarBuilder`: `ngram{n}.weight` `(filters, n, l_w)` and
+/// `ngram{n}.bias` `(filters,)` for each width `n`, `proj.weight` `(e_s, filters·|widths|)`,
+/// `proj.bias` `(e_s,)`. The embedding matrix is *not* a variable: it is passed in and
+/// detached, so it is neither trained nor saved with the weights.
+#[derive(Debug, Clone)]
+pub struct NgramCnn {
+    cfg: NgramCnnConfig,
+    embeddings: Tensor,
+    banks: Vec<NgramBank>,
+    dropout: Dropout,
+    proj: Linear,
+}
+
+impl NgramCnn {
+    /// Builds the encoder over the frozen `embeddings` `(vocab, l_w)` (e.g.
+    /// [`crate::Tokenizer::embedding_matrix`]), creating or loading its weights under `vb`.
+    pub fn new(cfg: &NgramCnnConfig, embeddings: Tensor, vb: VarBuilder<'_>) -> Result<Self> {
+        cfg.validate()?;
+        let dims = embeddings.dims();
+        if dims.len() != 2 || dims[1] != cfg.embedding_dim || dims[0] == 0 {
+            return Err(Error::Shape {
+                what: "embeddings",
+                expected: format!("(vocab, {})", cfg.embedding_dim),
+                got: dims.to_vec(),
+            });
+        }
+        let embeddings = embeddings
+            .detach()
+            .to_dtype(vb.dtype())?
+            .to_device(vb.device())?;
+        let mut banks = Vec::with_capacity(cfg.widths.len());
+        for &n in &cfg.widths {
+            let vb = vb.pp(format!("ngram{n}"));
+            let fan_in = n * cfg.embedding_dim;
+            let w = vb.get_with_hints(
+                (cfg.filters, n, cfg.embedding_dim),
+                "weight",
+                candle_nn::init::DEFAULT_KAIMING_NORMAL,
+            )?;
+            let bound = 1.0 / (fan_in as f64).sqrt();
+            let bias = vb.get_with_hints(
+                cfg.filters,
+                "bias",
+                candle_nn::Init::Uniform {
+                    lo: -bound,
+                    up: bound,
+                },
+            )?;
+            banks.push(NgramBank {
+                n,
+                weight_t: w.reshape((cfg.filters, fan_in))?.t()?,
+                bias,
+            });
+        }
+        let proj = candle_nn::linear(cfg.pooled_dim(), cfg.out_dim, vb.pp("proj"))?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            embeddings,
+            banks,
+            dropout: Dropout::new(cfg.dropout),
+            proj,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &NgramCnnConfig {
+        &self.cfg
+    }
+
+    /// The frozen embedding matrix `(vocab, l_w)`.
+    pub fn embeddings(&self) -> &Tensor {
+        &self.embeddings
+    }
+
+    /// The sentence matrix `(B, l_s, l_w)` of the ids (frozen: no gradient).
+    pub fn sentence_matrix(&self, ids: &Tensor) -> Result<Tensor> {
+        let l = self.cfg.sentence_len;
+        let dims = ids.dims();
+        let ok_dtype = matches!(ids.dtype(), DType::U32 | DType::U8 | DType::I64);
+        if dims.len() != 2 || dims[1] != l || !ok_dtype {
+            return Err(Error::Shape {
+                what: "ids",
+                expected: format!("(B, {l}) of u32, got {:?}", ids.dtype()),
+                got: dims.to_vec(),
+            });
+        }
+        let b = dims[0];
+        let vocab = self.embeddings.dim(0)?;
+        let flat = ids.flatten_all()?.to_dtype(DType::U32)?;
+        if let Some(&id) = flat
+            .to_vec1::<u32>()?
+            .iter()
+            .find(|&&id| id as usize >= vocab)
+        {
+            return Err(Error::TokenId {
+                id,
+                vocab_size: vocab,
+            });
+        }
+        Ok(self
+            .embeddings
+            .index_select(&flat.to_device(self.embeddings.device())?, 0)?
+            .reshape((b, l, self.cfg.embedding_dim))?)
+    }
+
+    /// The pooled n-gram features `(B, filters·|widths|)`, before dropout and the perceptron.
+    pub fn features(&self, ids: &Tensor) -> Result<Tensor> {
+        let x = self.sentence_matrix(ids)?; // (B, l_s, l_w)
+        let (b, l, d) = x.dims3()?;
+        let mut pooled = Vec::with_capacity(self.banks.len());
+        for bank in &self.banks {
+            let t = l - bank.n + 1;
+            // Windows of n consecutive word vectors, flattened word-major: (B·t, n·l_w).
+            let parts: Vec<Tensor> = (0..bank.n)
+                .map(|k| x.narrow(1, k, t))
+                .collect::<candle_core::Result<_>>()?;
+            let windows = Tensor::cat(&parts, 2)?.reshape((b * t, bank.n * d))?;
+            let y = windows
+                .matmul(&bank.weight_t)?
+                .broadcast_add(&bank.bias)?
+                .relu()?
+                .reshape((b, t, self.cfg.filters))?;
+            pooled.push(y.max(1)?); // max over time: (B, filters)
+        }
+        Ok(Tensor::cat(&pooled, 1)?)
+    }
+}
+
+impl SentenceEncoder for NgramCnn {
+    fn encode_t(&self, ids: &Tensor, train: bool) -> Result<Tensor> {
+        let f = self.features(ids)?;
+        let f = self.dropout.forward_t(&f, train)?;
+        Ok(self.cfg.activation.apply(&self.proj.forward(&f)?)?)
+    }
+
+    fn dim(&self) -> usize {
+        self.cfg.out_dim
+    }
+}
+
+impl ModuleT for NgramCnn {
+    /// [`SentenceEncoder::encode_t`] with candle's error type.
+    fn forward_t(&self, ids: &Tensor, train: bool) -> candle_core::Result<Tensor> {
+        self.encode_t(ids, train).map_err(|e| match e {
+            Error::Candle(e) => e,
+            other => candle_core::Error::Msg(other.to_string()),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate() {
+        for name in ["tiny", "quick", "paper"] {
+            NgramCnnConfig::preset(name).unwrap().validate().unwrap();
+        }
+        assert!(NgramCnnConfig::preset("x").is_none());
+        let mut c = NgramCnnConfig::tiny();
+        c.widths = vec![16];
+        assert!(c.validate().is_err());
+        c.widths = vec![2, 2];
+        assert!(c.validate().is_err());
+        c.widths = vec![1];
+        c.dropout = -0.1;
+        assert!(c.validate().is_err());
+    }
+
+    #[test]
+    fn serde_round_trip() {
+        let c = NgramCnnConfig::paper();
+        let back: NgramCnnConfig =
+            serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(c, back);
+    }
+}
