@@ -58,6 +58,12 @@ pub enum TrainError {
     /// The DMP layer rejected its input.
     #[error(transparent)]
     Dmp(#[from] mpn_dmp::DmpError),
+    /// Word vectors, tokenizer or sentence encoder failed.
+    #[error(transparent)]
+    Lang(#[from] mpn_lang::Error),
+    /// The image encoder rejected its input or configuration.
+    #[error(transparent)]
+    Vision(#[from] mpn_vision::Error),
     /// The tensor library failed.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
@@ -76,7 +82,11 @@ impl TrainError {
     }
 
     /// A [`TrainError::Format`] for `path` and `field`.
-    pub fn format(path: impl Into<PathBuf>, field: impl Into<String>, message: impl Into<String>) -> Self {
+    pub fn format(
+        path: impl Into<PathBuf>,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
         TrainError::Format {
             path: path.into(),
             field: field.into(),

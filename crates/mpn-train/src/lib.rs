@@ -5,9 +5,17 @@
 //! ([`instruct`], [`dataset`]) → shard → batch → MPN → DMP params → rollout → loss.
 
 pub mod atomic;
+pub mod checkpoint;
+pub mod data;
 pub mod dataset;
 mod error;
 pub mod instruct;
+pub mod model;
 pub mod optim;
+pub mod plot;
+pub mod policy;
+pub mod stats;
+pub mod train;
+pub mod vocab;
 
 pub use error::{Result, TrainError};

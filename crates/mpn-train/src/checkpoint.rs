@@ -1,0 +1,179 @@
+//! Loading a trained MPN from a run or checkpoint directory as a [`Policy`].
+//!
+//! A checkpoint directory holds `config.json` ([`RunConfig`]) and `model.safetensors`.
+//! The frozen word vectors are not in the checkpoint: `config.json` names their source and
+//! the tokenizer fingerprint, and loading refuses different vectors.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use mpn_sim::CameraConfig;
+
+use crate::model::{Mpn, MpnInput, DOFS};
+use crate::policy::{Action, Observation, Policy};
+use crate::train::{load_weights, read_json, RunConfig};
+use crate::vocab::Language;
+use crate::{Result, TrainError};
+
+/// A trained MPN, ready to act.
+pub struct MpnPolicy {
+    cfg: RunConfig,
+    model: Mpn,
+    language: Language,
+    dir: PathBuf,
+    _vars: VarMap,
+}
+
+impl MpnPolicy {
+    /// Loads `dir/config.json` and `dir/model.safetensors`. Errors name the file and, for
+    /// weights that do not fit the config, the tensor.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let config_path = dir.join("config.json");
+        if !config_path.exists() {
+            return Err(TrainError::Io {
+                path: config_path,
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    "no checkpoint here (config.json missing)",
+                ),
+            });
+        }
+        let cfg: RunConfig = read_json(&config_path)?;
+        cfg.validate(&config_path)?;
+        let language = Language::load(&cfg.language)?;
+        let vars = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
+        let model = Mpn::new(&cfg.model, language.embeddings()?, vb)?;
+        load_weights(&vars, &dir.join("model.safetensors"))?;
+        Ok(Self {
+            cfg,
+            model,
+            language,
+            dir: dir.to_path_buf(),
+            _vars: vars,
+        })
+    }
+
+    /// The run configuration.
+    pub fn config(&self) -> &RunConfig {
+        &self.cfg
+    }
+
+    /// The directory it was loaded from.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The camera of the training data (the policy only understands images from it).
+    pub fn camera(&self) -> CameraConfig {
+        self.cfg.camera.clone()
+    }
+
+    /// The network (for tests and tools that need raw outputs).
+    pub fn model(&self) -> &Mpn {
+        &self.model
+    }
+
+    /// Builds the network input for a batch of observations; also returns each sentence's
+    /// unknown words.
+    pub fn input(&self, obs: &[Observation<'_>]) -> Result<(MpnInput, Vec<Vec<String>>)> {
+        let dev = Device::Cpu;
+        let (h, w) = self.image_size();
+        for (i, o) in obs.iter().enumerate() {
+            if o.image.len() != h * w * 3 {
+                return Err(TrainError::InvalidArgument {
+                    what: "observation.image",
+                    message: format!(
+                        "observation {i}: {} bytes, expected {h}×{w}×3",
+                        o.image.len()
+                    ),
+                });
+            }
+        }
+        let images: Vec<&[u8]> = obs.iter().map(|o| o.image).collect();
+        let images =
+            mpn_vision::normalize_batch_hwc_u8(&images, h, w, 3, &Default::default(), &dev)?;
+        let mut tokens = Vec::new();
+        let mut unknown = Vec::new();
+        for o in obs {
+            let enc = self.language.encode(o.sentence)?;
+            tokens.extend_from_slice(&enc.ids);
+            unknown.push(enc.unknown_words);
+        }
+        let l = self.language.sentence_len();
+        let mut start = Vec::with_capacity(obs.len() * DOFS);
+        for o in obs {
+            start.extend(o.start_joints.iter().map(|&q| q as f32));
+            start.push(1.0); // the gripper starts closed on the cube
+        }
+        let start = Tensor::from_vec(start, (obs.len(), DOFS), &dev)?;
+        Ok((
+            MpnInput {
+                images,
+                tokens: Tensor::from_vec(tokens, (obs.len(), l), &dev)?,
+                start: self.cfg.joint_norm.normalize(&start)?,
+            },
+            unknown,
+        ))
+    }
+
+    fn goals_of(&self, goal: &Tensor) -> Result<Vec<[f32; DOFS]>> {
+        let g = self.cfg.joint_norm.denormalize(goal)?.to_vec2::<f32>()?;
+        Ok(g.into_iter()
+            .map(|r| std::array::from_fn(|j| r[j]))
+            .collect())
+    }
+}
+
+impl Policy for MpnPolicy {
+    fn image_size(&self) -> (usize, usize) {
+        (
+            self.cfg.camera.height as usize,
+            self.cfg.camera.width as usize,
+        )
+    }
+
+    fn act(&self, obs: &[Observation<'_>]) -> Result<Vec<Action>> {
+        if obs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let (input, unknown) = self.input(obs)?;
+        let out = self.model.forward_t(&input, false)?;
+        let traj = self
+            .cfg
+            .joint_norm
+            .denormalize(&out.trajectory)?
+            .to_vec3::<f32>()?;
+        let goals = self.goals_of(&out.goal)?;
+        Ok(traj
+            .into_iter()
+            .zip(goals)
+            .zip(unknown)
+            .map(|((t, goal), unknown_words)| Action {
+                trajectory: t
+                    .into_iter()
+                    .map(|r| std::array::from_fn(|j| r[j]))
+                    .collect(),
+                dt: self.cfg.model.dmp.dt,
+                goal,
+                unknown_words,
+            })
+            .collect())
+    }
+
+    fn sample_goals(&self, obs: &[Observation<'_>], passes: usize) -> Result<Vec<Vec<[f32; 7]>>> {
+        let mut out = vec![Vec::with_capacity(passes); obs.len()];
+        if obs.is_empty() {
+            return Ok(out);
+        }
+        let (input, _) = self.input(obs)?;
+        for _ in 0..passes {
+            let (_, goal) = self.model.params_t(&input, true)?;
+            for (o, g) in out.iter_mut().zip(self.goals_of(&goal)?) {
+                o.push(g);
+            }
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,306 @@
+//! The Multimodal Policy Network: sentence + image → task embedding → DMP weights and goal
+//! → differentiable rollout.
+//!
+//! ```text
+//! tokens (B, l_s) ─► n-gram CNN ─► e_s ─┐
+//! image (B, 3, H, W) ───────────────────┴─► residual encoder ─► e ─► ReLU(W_G e + b_G) ─► h
+//! h ─► dropout ─► f_G (MLP) ─► Θ (B, 7, K)      h ─► dropout ─► f_H (MLP) ─► g (B, 7)
+//! (start y0, g, Θ) ─► mpn-dmp rollout ─► trajectory (B, T, 7)
+//! ```
+//!
+//! Everything works in *normalized* joint space (per-DOF mean/std of the training
+//! demonstrations, [`JointNorm`]): a DMP is equivariant to per-DOF affine maps, so rolling
+//! out in normalized space and mapping back is exact, and the loss is well scaled across
+//! joints and the gripper.
+
+use candle_core::{DType, Device, Module, ModuleT, Tensor};
+use candle_nn::{Dropout, Linear, VarBuilder};
+use mpn_dmp::{Dmp, DmpConfig, DmpParams};
+use mpn_lang::{NgramCnn, NgramCnnConfig, SentenceEncoder};
+use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::{Result, TrainError};
+
+/// Number of controlled channels: 6 joints and the gripper.
+pub const DOFS: usize = 7;
+
+/// The DMP the network drives.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DmpSpec {
+    /// Basis functions per DOF (K).
+    pub basis: usize,
+    /// Samples per trajectory (T), equal to the demonstrations'.
+    pub steps: usize,
+    /// Sample period, seconds.
+    pub dt: f64,
+}
+
+impl DmpSpec {
+    /// The `mpn-dmp` configuration (Ijspeert defaults, τ = (T − 1)·dt).
+    pub fn dmp_config(&self) -> DmpConfig {
+        DmpConfig::new(DOFS, self.basis, self.steps, self.dt)
+    }
+}
+
+/// Per-DOF affine normalization of joint values: `n = (q − mean) / std`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointNorm {
+    /// Per-DOF mean.
+    pub mean: [f32; DOFS],
+    /// Per-DOF standard deviation (> 0).
+    pub std: [f32; DOFS],
+}
+
+impl JointNorm {
+    /// The identity map.
+    pub fn identity() -> Self {
+        Self {
+            mean: [0.0; DOFS],
+            std: [1.0; DOFS],
+        }
+    }
+
+    /// Statistics over rows of 7 channels (at least one row); a channel that never varies
+    /// gets std 1.
+    pub fn fit(rows: &[f32]) -> Self {
+        let n = (rows.len() / DOFS).max(1) as f64;
+        let mut mean = [0.0f64; DOFS];
+        let mut sq = [0.0f64; DOFS];
+        for row in rows.chunks_exact(DOFS) {
+            for j in 0..DOFS {
+                mean[j] += row[j] as f64;
+                sq[j] += (row[j] as f64).powi(2);
+            }
+        }
+        let mut out = Self::identity();
+        for j in 0..DOFS {
+            let m = mean[j] / n;
+            let var = (sq[j] / n - m * m).max(0.0);
+            out.mean[j] = m as f32;
+            out.std[j] = if var.sqrt() > 1e-6 {
+                var.sqrt() as f32
+            } else {
+                1.0
+            };
+        }
+        out
+    }
+
+    /// Normalizes a (…, 7) tensor.
+    pub fn normalize(&self, q: &Tensor) -> Result<Tensor> {
+        let (m, s) = self.tensors(q.device(), q.dtype())?;
+        Ok(q.broadcast_sub(&m)?.broadcast_div(&s)?)
+    }
+
+    /// Maps a normalized (…, 7) tensor back to joint values.
+    pub fn denormalize(&self, n: &Tensor) -> Result<Tensor> {
+        let (m, s) = self.tensors(n.device(), n.dtype())?;
+        Ok(n.broadcast_mul(&s)?.broadcast_add(&m)?)
+    }
+
+    fn tensors(&self, dev: &Device, dtype: DType) -> Result<(Tensor, Tensor)> {
+        Ok((
+            Tensor::new(&self.mean, dev)?.to_dtype(dtype)?,
+            Tensor::new(&self.std, dev)?.to_dtype(dtype)?,
+        ))
+    }
+}
+
+/// Everything needed to rebuild an MPN (weights excluded).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpnConfig {
+    /// The sentence encoder.
+    pub language: NgramCnnConfig,
+    /// The image encoder (its `sentence_dim` must equal the sentence encoder's output).
+    pub vision: ResidualEncoderConfig,
+    /// Width of the shared perceptron h = ReLU(W_G e + b_G).
+    pub hidden: usize,
+    /// Hidden width of the two heads f_G (weights) and f_H (goal).
+    pub head_hidden: usize,
+    /// Dropout on h and inside the heads; on at training time and for MC sampling.
+    pub dropout: f32,
+    /// The DMP the heads parameterize.
+    pub dmp: DmpSpec,
+    /// Θ = weight_scale · f_G(h): fitted DMP weights are O(100) in normalized space, so
+    /// the network's outputs stay O(1).
+    pub weight_scale: f64,
+}
+
+impl MpnConfig {
+    /// Checks cross-field consistency, naming the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: &'static str, message: String| {
+            Err(TrainError::InvalidArgument { what, message })
+        };
+        if self.vision.sentence_dim != self.language.out_dim {
+            return bad(
+                "vision.sentence_dim",
+                format!(
+                    "{} must equal language.out_dim = {}",
+                    self.vision.sentence_dim, self.language.out_dim
+                ),
+            );
+        }
+        if self.hidden == 0 || self.head_hidden == 0 {
+            return bad("hidden", "hidden and head_hidden must be > 0".into());
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("dropout", format!("{} is not in [0, 1)", self.dropout));
+        }
+        if !(self.weight_scale.is_finite() && self.weight_scale > 0.0) {
+            return bad(
+                "weight_scale",
+                format!("{} must be finite and > 0", self.weight_scale),
+            );
+        }
+        self.dmp.dmp_config().validate()?;
+        Ok(())
+    }
+}
+
+/// A two-layer perceptron with ReLU and dropout between the layers.
+struct Mlp {
+    l1: Linear,
+    l2: Linear,
+    dropout: Dropout,
+}
+
+impl Mlp {
+    fn new(
+        input: usize,
+        hidden: usize,
+        out: usize,
+        dropout: f32,
+        vb: VarBuilder<'_>,
+    ) -> Result<Self> {
+        Ok(Self {
+            l1: candle_nn::linear(input, hidden, vb.pp("l1"))?,
+            l2: candle_nn::linear(hidden, out, vb.pp("l2"))?,
+            dropout: Dropout::new(dropout),
+        })
+    }
+
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let h = self.l1.forward(x)?.relu()?;
+        let h = self.dropout.forward_t(&h, train)?;
+        Ok(self.l2.forward(&h)?)
+    }
+}
+
+/// One batch of observations, already on the model's device.
+pub struct MpnInput {
+    /// Normalized images (B, 3, H, W), f32.
+    pub images: Tensor,
+    /// Token ids (B, l_s), u32.
+    pub tokens: Tensor,
+    /// Start joints in normalized space (B, 7), f32.
+    pub start: Tensor,
+}
+
+/// What the network produces for a batch (normalized joint space).
+pub struct MpnOutput {
+    /// DMP weights Θ (B, 7, K).
+    pub weights: Tensor,
+    /// DMP goal g (B, 7).
+    pub goal: Tensor,
+    /// The rolled-out trajectory (B, T, 7).
+    pub trajectory: Tensor,
+}
+
+/// The Multimodal Policy Network.
+pub struct Mpn {
+    cfg: MpnConfig,
+    language: NgramCnn,
+    vision: ResidualEncoder,
+    shared: Linear,
+    dropout: Dropout,
+    weights_head: Mlp,
+    goal_head: Mlp,
+    dmp: Dmp,
+}
+
+impl Mpn {
+    /// Builds the network under `vb` (weight names: `language.*`, `vision.*`, `shared`,
+    /// `weights_head.l{1,2}`, `goal_head.l{1,2}`); `embeddings` (vocab, l_w) are the frozen
+    /// word vectors the sentence encoder looks tokens up in.
+    pub fn new(cfg: &MpnConfig, embeddings: Tensor, vb: VarBuilder<'_>) -> Result<Self> {
+        cfg.validate()?;
+        let language = NgramCnn::new(&cfg.language, embeddings, vb.pp("language"))?;
+        let vision = ResidualEncoder::new(&cfg.vision, vb.pp("vision"))?;
+        let shared = candle_nn::linear(vision.out_dim(), cfg.hidden, vb.pp("shared"))?;
+        let k = cfg.dmp.basis;
+        let weights_head = Mlp::new(
+            cfg.hidden,
+            cfg.head_hidden,
+            DOFS * k,
+            cfg.dropout,
+            vb.pp("weights_head"),
+        )?;
+        let goal_head = Mlp::new(
+            cfg.hidden,
+            cfg.head_hidden,
+            DOFS,
+            cfg.dropout,
+            vb.pp("goal_head"),
+        )?;
+        let mut dmp = Dmp::new(cfg.dmp.dmp_config(), vb.device(), DType::F32)?;
+        // Inputs are network outputs; finiteness is checked on the loss instead.
+        dmp.set_check_finite(false);
+        Ok(Self {
+            cfg: cfg.clone(),
+            language,
+            vision,
+            shared,
+            dropout: Dropout::new(cfg.dropout),
+            weights_head,
+            goal_head,
+            dmp,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MpnConfig {
+        &self.cfg
+    }
+
+    /// The DMP the heads drive.
+    pub fn dmp(&self) -> &Dmp {
+        &self.dmp
+    }
+
+    /// DMP parameters only (no rollout). `train` turns dropout on (training and MC passes).
+    pub fn params_t(&self, input: &MpnInput, train: bool) -> Result<(Tensor, Tensor)> {
+        let b = input.images.dims().first().copied().unwrap_or(0);
+        let e_s = self.language.encode_t(&input.tokens, train)?;
+        let e = self.vision.encode_t(&input.images, &e_s, train)?;
+        let h = self.shared.forward(&e)?.relu()?;
+        let h = self.dropout.forward_t(&h, train)?;
+        let weights =
+            (self
+                .weights_head
+                .forward_t(&h, train)?
+                .reshape((b, DOFS, self.cfg.dmp.basis))?
+                * self.cfg.weight_scale)?;
+        let goal = self.goal_head.forward_t(&h, train)?;
+        Ok((weights, goal))
+    }
+
+    /// Full forward pass: parameters and the rolled-out trajectory.
+    pub fn forward_t(&self, input: &MpnInput, train: bool) -> Result<MpnOutput> {
+        let (weights, goal) = self.params_t(input, train)?;
+        let trajectory = self.dmp.rollout(&DmpParams::new(
+            input.start.clone(),
+            goal.clone(),
+            weights.clone(),
+        ))?;
+        Ok(MpnOutput {
+            weights,
+            goal,
+            trajectory,
+        })
+    }
+}
