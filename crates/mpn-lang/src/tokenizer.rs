@@ -81,6 +81,8 @@ pub struct Encoding {
 #[derive(Debug, Clone)]
 pub struct Tokenizer {
     inner: tokenizers::Tokenizer,
+    /// The same pipeline without truncation and padding: counts the tokens of full windows.
+    untruncated: tokenizers::Tokenizer,
     cfg: TokenizerConfig,
     /// Token id → word (index 0/1: the special tokens).
     vocab: Vec<String>,
@@ -139,11 +141,13 @@ impl Tokenizer {
             WhitespaceSplit.into(),
             Punctuation::new(SplitDelimiterBehavior::Isolated).into(),
         ];
-        let mut inner = tokenizers::Tokenizer::new(model);
-        inner
+        let mut untruncated = tokenizers::Tokenizer::new(model);
+        untruncated
             .with_normalizer(Some(NormSeq::new(norms)))
             .map_err(|e| Error::Tokenizer(e.to_string()))?
-            .with_pre_tokenizer(Some(PreSeq::new(pre)))
+            .with_pre_tokenizer(Some(PreSeq::new(pre)));
+        let mut inner = untruncated.clone();
+        inner
             .with_truncation(Some(TruncationParams {
                 direction: TruncationDirection::Right,
                 max_length: cfg.sentence_len,
@@ -161,6 +165,7 @@ impl Tokenizer {
             }));
         Ok(Self {
             inner,
+            untruncated,
             cfg: cfg.clone(),
             vocab,
             fingerprint: glove.fingerprint(),
@@ -181,11 +186,12 @@ impl Tokenizer {
                 limit: MAX_SENTENCE_BYTES,
             });
         }
-        let enc = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            self.inner.encode(sentence, false)
-        }))
-        .map_err(|_| Error::Tokenizer(format!("panic while encoding {sentence:?}")))?
-        .map_err(|e| Error::Tokenizer(e.to_string()))?;
+        let run = |t: &tokenizers::Tokenizer| {
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| t.encode(sentence, false)))
+                .map_err(|_| Error::Tokenizer(format!("panic while encoding {sentence:?}")))?
+                .map_err(|e| Error::Tokenizer(e.to_string()))
+        };
+        let enc = run(&self.inner)?;
         let ids = enc.get_ids().to_vec();
         if ids.len() != self.cfg.sentence_len {
             return Err(Error::Tokenizer(format!(
@@ -206,10 +212,13 @@ impl Tokenizer {
                     .map_or_else(|| Self::UNK.to_owned(), str::to_owned)
             })
             .collect();
+        // A full window may have been cut: count the tokens without truncation.
+        let truncated = n_tokens == self.cfg.sentence_len
+            && run(&self.untruncated)?.get_ids().len() > self.cfg.sentence_len;
         Ok(Encoding {
             ids,
             unknown_words,
-            truncated: !enc.get_overflowing().is_empty(),
+            truncated,
             n_tokens,
         })
     }
