@@ -269,15 +269,19 @@ pub fn summarize_condition(records: &[EpisodeRecord]) -> ConditionReport {
     for f in records.iter().filter_map(|r| r.failure.as_ref()) {
         *failures.entry(f.clone()).or_insert(0) += 1;
     }
+    let success_rate = if n == 0 {
+        0.0
+    } else {
+        successes as f64 / n as f64
+    };
+    // `wilson95` can land a rounding error inside the rate at 0 % and 100 %
+    // (e.g. `wilson95(10, 10)[1] = 1 − 1.1e−16`); the interval must contain the rate.
+    let [lo, hi] = wilson95(successes, n);
     ConditionReport {
         episodes: n,
         successes,
-        success_rate: if n == 0 {
-            0.0
-        } else {
-            successes as f64 / n as f64
-        },
-        wilson95: wilson95(successes, n),
+        success_rate,
+        wilson95: [lo.min(success_rate), hi.max(success_rate)],
         target_error_cm: summarize(&errors),
         landed: errors.len(),
         target_error_cm_success: summarize(&success_errors),

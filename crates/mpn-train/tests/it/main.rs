@@ -2,3 +2,4 @@
 mod optim;
 mod dataset;
 mod instruct;
+mod eval;
