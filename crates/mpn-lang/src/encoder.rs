@@ -110,13 +110,13 @@ impl NgramCnnConfig {
     pub fn validate(&self) -> Result<()> {
         let bad = |field, reason: String| Err(Error::InvalidConfig { field, reason });
         if self.sentence_len == 0 || self.embedding_dim == 0 {
-            return bad(
-                "sentence_len/embedding_dim",
-                "must be positive".into(),
-            );
+            return bad("sentence_len/embedding_dim", "must be positive".into());
         }
         if self.widths.is_empty() || self.widths.contains(&0) {
-            return bad("widths", format!("need ≥ 1 positive width: {:?}", self.widths));
+            return bad(
+                "widths",
+                format!("need ≥ 1 positive width: {:?}", self.widths),
+            );
         }
         if let Some(n) = self.widths.iter().find(|n| **n > self.sentence_len) {
             return bad(
@@ -134,7 +134,10 @@ impl NgramCnnConfig {
             return bad("filters/out_dim", "must be positive".into());
         }
         if !(0.0..1.0).contains(&self.dropout) {
-            return bad("dropout", format!("must be in [0, 1), got {}", self.dropout));
+            return bad(
+                "dropout",
+                format!("must be in [0, 1), got {}", self.dropout),
+            );
         }
         Ok(())
     }

@@ -129,9 +129,12 @@ impl Glove {
         let t = tensors
             .get(SUBSET_TENSOR)
             .ok_or_else(|| asset(format!("no tensor named {SUBSET_TENSOR:?}")))?;
-        let (n, dim) = t
-            .dims2()
-            .map_err(|_| asset(format!("tensor has shape {:?}, expected (N, dim)", t.dims())))?;
+        let (n, dim) = t.dims2().map_err(|_| {
+            asset(format!(
+                "tensor has shape {:?}, expected (N, dim)",
+                t.dims()
+            ))
+        })?;
         if n != words.len() {
             return Err(asset(format!(
                 "{n} vectors but {} words in {}",
@@ -182,8 +185,7 @@ impl Glove {
                 line: line_no,
                 reason,
             };
-            let line =
-                std::str::from_utf8(&buf).map_err(|e| parse(format!("not UTF-8: {e}")))?;
+            let line = std::str::from_utf8(&buf).map_err(|e| parse(format!("not UTF-8: {e}")))?;
             let line = line.trim_end_matches(['\n', '\r']);
             let mut fields = line.split([' ', '\t']).filter(|f| !f.is_empty());
             let Some(word) = fields.next() else {

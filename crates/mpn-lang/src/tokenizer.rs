@@ -338,7 +338,10 @@ mod tests {
         let (_, t) = tiny();
         let e = t.encode("Put the RED cube.").unwrap();
         let id = |w| t.token_to_id(w).unwrap();
-        assert_eq!(e.ids, vec![id("put"), id("the"), id("red"), id("cube"), id("."), 0]);
+        assert_eq!(
+            e.ids,
+            vec![id("put"), id("the"), id("red"), id("cube"), id("."), 0]
+        );
         assert_eq!((e.n_tokens, e.truncated), (5, false));
         assert!(e.unknown_words.is_empty());
         assert_eq!(t.token_to_id("<unk>"), Some(1));
@@ -356,7 +359,11 @@ mod tests {
     #[test]
     fn embedding_rows() {
         let (g, t) = tiny();
-        let m = t.embedding_matrix(&g, &Device::Cpu).unwrap().to_vec2::<f32>().unwrap();
+        let m = t
+            .embedding_matrix(&g, &Device::Cpu)
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap();
         assert_eq!(m[0], vec![0., 0.]);
         assert_eq!(m[1], vec![0., 0.]);
         assert_eq!(m[2], g.vector("the").unwrap());
@@ -370,7 +377,10 @@ mod tests {
         .unwrap()
         .embedding_matrix(&g, &Device::Cpu)
         .unwrap();
-        assert_eq!(mean.get(1).unwrap().to_vec1::<f32>().unwrap(), g.mean_vector());
+        assert_eq!(
+            mean.get(1).unwrap().to_vec1::<f32>().unwrap(),
+            g.mean_vector()
+        );
         let other = Glove::from_parts(vec!["x".into()], vec![1., 2.], 2).unwrap();
         assert!(matches!(
             t.embedding_matrix(&other, &Device::Cpu),

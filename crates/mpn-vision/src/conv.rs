@@ -1,34 +1,39 @@
-//! Fast 2-D convolution for candle's CPU backend: im2col + matmul, as one custom op.
+//! Fast 2-D convolution for candle's CPU backend: im2col + matmul, as candle custom ops.
 //!
 //! candle 0.11's CPU `conv2d` — and even more its backward pass, which goes through
 //! `conv_transpose2d` and a transposed `conv2d` — runs far below the speed of its matmul.
-//! [`conv2d_fused`] computes `[relu](conv2d(x, w) + bias)` as a single candle [`CustomOp3`]:
+//! [`conv2d_sum`] computes `[relu](Σ_i conv2d(x_i, w_i) + bias)` for one or two inputs that
+//! land on the same output grid as a single candle custom op ([`CustomOp2`] / [`CustomOp3`])
+//! on the inputs and one stacked weight `W = [W_1 | W_2 | bias]` `(C_out, K + 1)`
+//! (`K = Σ C_in,i·k_h,i·k_w,i`; the bias multiplies a row of ones):
 //!
 //! ```text
-//! forward, per chunk of images b ∈ [b0, b0 + bc):
-//!   cols = im2col(x[b0..b0+bc])            (K = C_in·k_h·k_w, bc·N),  N = H_out·W_out
-//!   y    = W.reshape(C_out, K) @ cols       (C_out, bc·N)
-//!   out[b0..b0+bc] = [relu](yᵀ + bias)      written as (bc, C_out, H_out, W_out)
+//! forward, per chunk of images b ∈ [b0, b0 + bc), chunks in parallel (rayon):
+//!   cols = [im2col(x_1[chunk]); im2col(x_2[chunk]); 1ᵀ]    (K + 1, bc·N),  N = H_out·W_out
+//!   y    = W @ cols                                        (C_out, bc·N)   candle matmul (gemm)
+//!   out[chunk] = [relu](y) reordered to (bc, C_out, H_out, W_out)
 //! backward, per chunk:
-//!   dy'  = [mask(out > 0)] dy[b0..b0+bc] as (C_out, bc·N)
-//!   [dWᵀ; dbᵀ] += [im2col(x[b0..b0+bc]); 1ᵀ] @ dy'ᵀ   (K + 1, C_out)
-//!   dx[b0..b0+bc] = col2im(Wᵀ @ dy')
+//!   dy'  = [out > 0 ⊙] dy[chunk] as (C_out, bc·N)
+//!   dWᵀ += cols @ dy'ᵀ                                     (K + 1, C_out)  (cols recomputed)
+//!   dx_i[chunk] = col2im(W_iᵀ @ dy')
 //! ```
 //!
-//! Chunks are sized so that a chunk's column matrix (≈ [`CHUNK_BYTES`]) stays in the core's
-//! L2 cache, and run in parallel with rayon (the matmuls are candle's gemm). The column matrix
-//! is recomputed in the backward pass instead of being stored, so the op keeps no large
-//! buffers alive; none of the intermediates enters candle's autograd graph.
+//! Chunks hold about [`CHUNK_BYTES`] of columns, so the column matrix stays in the core's L2
+//! cache, and there are at least two per thread. The columns are recomputed in the backward
+//! pass instead of being stored, so the op keeps no large buffers alive; none of the
+//! intermediates enters candle's autograd graph (whose accumulation would add passes over
+//! them). The gradients themselves are not differentiable again (first order only).
 //!
-//! [`Im2Col`] and [`Col2Im`] are also exposed as differentiable custom ops (each the other's
-//! backward pass), with the whole batch in one `(K, B·N)` column matrix. Only the CPU device is
-//! implemented (f32 and f64); elsewhere [`conv2d_fused`] falls back to candle's `conv2d`.
+//! [`conv2d_fused`] (one input, bias, optional ReLU) and [`conv2d`] (candle's signature) are
+//! the one-input cases. [`Im2Col`] and [`Col2Im`] are also exposed as differentiable custom
+//! ops on the whole batch (each the other's backward pass). Only the CPU device with f32 or
+//! f64 runs the custom ops; other devices and dtypes fall back to candle's `conv2d`.
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Shape, Tensor, WithDType};
+use candle_core::{
+    CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Shape, Tensor, WithDType,
+};
 use rayon::prelude::*;
-
-
 
 /// Target size in bytes of one chunk's column matrix (the per-core L2 cache is 2 MiB here).
 pub const CHUNK_BYTES: usize = 512 * 1024;
@@ -352,10 +357,7 @@ impl CustomOp1 for Col2Im {
             col2im(c, b, g, &mut dx, true);
             dx
         });
-        Ok((
-            out,
-            Shape::from((b, g.channels, g.height, g.width)),
-        ))
+        Ok((out, Shape::from((b, g.channels, g.height, g.width))))
     }
 
     fn bwd(&self, _: &Tensor, _: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
@@ -496,7 +498,11 @@ impl SumConvOp {
             .iter()
             .zip(want_x)
             .map(|(g, &want)| {
-                let len = if want { b * g.channels * g.height * g.width } else { 0 };
+                let len = if want {
+                    b * g.channels * g.height * g.width
+                } else {
+                    0
+                };
                 vec![zero; len]
             })
             .collect();
@@ -534,7 +540,11 @@ impl SumConvOp {
                         let gy = &dy[off..][..n];
                         if self.relu {
                             let r = &res[off..][..n];
-                            d.extend(gy.iter().zip(r).map(|(g, r)| if *r > zero { *g } else { zero }));
+                            d.extend(
+                                gy.iter()
+                                    .zip(r)
+                                    .map(|(g, r)| if *r > zero { *g } else { zero }),
+                            );
                         } else {
                             d.extend_from_slice(gy);
                         }
@@ -617,7 +627,8 @@ impl SumConvOp {
                     .zip(xs)
                     .zip(&want_x)
                     .map(|((v, x), &want)| {
-                        want.then(|| Tensor::from_vec(v, x.shape(), &dev)).transpose()
+                        want.then(|| Tensor::from_vec(v, x.shape(), &dev))
+                            .transpose()
                     })
                     .collect::<candle_core::Result<Vec<_>>>()?;
                 let dw = dwt.map(|t| t.t()?.contiguous()).transpose()?;
@@ -770,11 +781,7 @@ pub fn conv2d_sum(
         None => Tensor::zeros((c_out, 1), dtype, dev)?,
     });
     let w = Tensor::cat(&parts, 1)?.contiguous()?;
-    let op = SumConvOp {
-        geoms,
-        c_out,
-        relu,
-    };
+    let op = SumConvOp { geoms, c_out, relu };
     match inputs {
         [a] => a.x.contiguous()?.apply_op2(&w, op),
         [a, b] => a.x.contiguous()?.apply_op3(&b.x.contiguous()?, &w, op),
@@ -899,9 +906,16 @@ mod tests {
         };
         let x = Tensor::randn(0f64, 1., (2, 3, 5, 7), &dev)?;
         let c = Tensor::randn(0f64, 1., (g.rows(), 2 * g.out_h() * g.out_w()), &dev)?;
-        let lhs = (x.apply_op1(Im2Col(g))? * &c)?.sum_all()?.to_scalar::<f64>()?;
-        let rhs = (x * c.apply_op1(Col2Im(g))?)?.sum_all()?.to_scalar::<f64>()?;
-        assert!((lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
+        let lhs = (x.apply_op1(Im2Col(g))? * &c)?
+            .sum_all()?
+            .to_scalar::<f64>()?;
+        let rhs = (x * c.apply_op1(Col2Im(g))?)?
+            .sum_all()?
+            .to_scalar::<f64>()?;
+        assert!(
+            (lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0),
+            "{lhs} vs {rhs}"
+        );
         Ok(())
     }
 

@@ -170,7 +170,10 @@ impl ResidualEncoderConfig {
             return bad("out_dim", "must be positive".into());
         }
         if !(0.0..1.0).contains(&self.dropout) {
-            return bad("dropout", format!("must be in [0, 1), got {}", self.dropout));
+            return bad(
+                "dropout",
+                format!("must be in [0, 1), got {}", self.dropout),
+            );
         }
         Ok(())
     }

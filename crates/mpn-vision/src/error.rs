@@ -29,7 +29,9 @@ pub enum Error {
     },
 
     /// A raw pixel buffer does not hold `height × width × channels` bytes.
-    #[error("image buffer {index}: expected {expected} bytes ({height}×{width}×{channels}), got {got}")]
+    #[error(
+        "image buffer {index}: expected {expected} bytes ({height}×{width}×{channels}), got {got}"
+    )]
     PixelBuffer {
         /// Index of the image in the batch (0 for a single image).
         index: usize,

@@ -1,6 +1,45 @@
-//! Vision: residual convolutional encoder over the image plus a sentence channel.
+//! Vision: a residual convolutional image encoder conditioned on a sentence embedding, and
+//! the fast CPU convolution it runs on.
 //!
-//! (Crate docs are completed below.)
+//! This crate knows nothing of DMPs, the simulator or language; it only sees an image batch
+//! and a sentence embedding `e_s` produced elsewhere (e.g. by `mpn-lang`).
+//!
+//! # The encoder
+//!
+//! [`ResidualEncoder`] implements [`ImageEncoder`] (`B` images, `C = 3`, `e_s` from the
+//! sentence encoder, channels `c_1, c_2, c_3` = 16/32/64 by default):
+//!
+//! ```text
+//! image (B, 3, H, W) f32, normalised ─┐
+//! sentence (B, e_s) ─Linear+tanh─▶ (B, H·W) ─reshape─▶ (B, 1, H, W) ─┴─cat─▶ x₀ (B, 4, H, W)
+//! block i (c_{i-1} → c_i), spatial n → ⌈n/2⌉:
+//!     h = ReLU(conv3×3, stride 2, pad 1 (x) + b₁)
+//!     y = ReLU(conv3×3, stride 1, pad 1 (h) + b₂ + conv1×1, stride 2 (x) + b_s)   ← residual
+//! x₃ (B, c₃, ⌈H/8⌉, ⌈W/8⌉) ─flatten (or global average)─▶ dropout (train only) ─Linear─▶ e (B, E)
+//! ```
+//!
+//! The number of blocks is `channels.len()`; [`Pooling::Flatten`] (default) keeps spatial
+//! layout for the output layer, [`Pooling::GlobalAvg`] averages it away. Weight names:
+//! `sentence_map.{weight,bias}`, `blocks.{i}.{conv1,conv2,shortcut}.{weight,bias}` (candle's
+//! conv layout `(C_out, C_in, k, k)`), `head.{weight,bias}`. Presets:
+//! [`ResidualEncoderConfig::tiny`] (32×32, 4/8/8), [`ResidualEncoderConfig::quick`] (64×64,
+//! 16/32/64, E = 64) and [`ResidualEncoderConfig::paper`] (96×96, 16/32/64, E = 128).
+//!
+//! Images come from [`normalize_batch_hwc_u8`]: interleaved `u8` `H × W × C` →
+//! `(B, C, H, W)` f32, `v/127.5 − 1 ∈ [−1, 1]` by default or per-channel mean/std.
+//!
+//! # The convolution
+//!
+//! candle 0.11's CPU `conv2d` runs far below its matmul (and its backward pass even more).
+//! [`conv`] implements the convolution as im2col + one matmul in candle custom ops, chunked
+//! over the batch so the column matrix stays in cache, with bias, ReLU and (for the residual
+//! block) a second convolution and the residual sum fused into the same matmul
+//! ([`conv::conv2d_sum`]). Values and gradients (input, weight, bias) are tested against
+//! candle's `conv2d` and an independent reference; `benches/conv.rs` compares the speeds.
+//!
+//! Performance note for binaries: candle 0.11 asks for its thread count on every matmul and,
+//! unless `RAYON_NUM_THREADS` is set, re-reads `/proc/cpuinfo` each time (~20 µs per call).
+//! Set `RAYON_NUM_THREADS` in training binaries.
 
 pub mod conv;
 mod encoder;

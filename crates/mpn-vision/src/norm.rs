@@ -143,7 +143,14 @@ mod tests {
         let t = normalize_hwc_u8(&px, 1, 2, 3, &Normalization::SignedUnit, &Device::Cpu)?;
         assert_eq!(t.dims(), &[3, 1, 2]);
         let v = t.flatten_all()?.to_vec1::<f32>()?;
-        let want = [-1.0, 1.0, 1.0, -1.0, 51.0 / 127.5 - 1.0, 102.0 / 127.5 - 1.0];
+        let want = [
+            -1.0,
+            1.0,
+            1.0,
+            -1.0,
+            51.0 / 127.5 - 1.0,
+            102.0 / 127.5 - 1.0,
+        ];
         for (a, b) in v.iter().zip(want) {
             assert!((a - b).abs() < 1e-6, "{v:?}");
         }
@@ -158,8 +165,23 @@ mod tests {
         };
         let t = normalize_hwc_u8(&[255, 0], 1, 2, 1, &norm, &Device::Cpu)?;
         assert_eq!(t.flatten_all()?.to_vec1::<f32>()?, vec![2.0, -2.0]);
-        let bad = normalize_batch_hwc_u8(&[&[0u8; 6], &[0u8; 5]], 1, 2, 3, &Normalization::SignedUnit, &Device::Cpu);
-        assert!(matches!(bad, Err(Error::PixelBuffer { index: 1, expected: 6, got: 5, .. })));
+        let bad = normalize_batch_hwc_u8(
+            &[&[0u8; 6], &[0u8; 5]],
+            1,
+            2,
+            3,
+            &Normalization::SignedUnit,
+            &Device::Cpu,
+        );
+        assert!(matches!(
+            bad,
+            Err(Error::PixelBuffer {
+                index: 1,
+                expected: 6,
+                got: 5,
+                ..
+            })
+        ));
         let wrong_c = normalize_hwc_u8(&[0u8; 6], 1, 2, 3, &norm, &Device::Cpu);
         assert!(matches!(wrong_c, Err(Error::InvalidConfig { .. })));
         Ok(())

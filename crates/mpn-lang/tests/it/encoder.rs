@@ -14,7 +14,10 @@ fn build(cfg: &NgramCnnConfig) -> (VarMap, NgramCnn) {
 }
 
 fn ids(sentences: &[&str]) -> Tensor {
-    tokenizer().encode_batch_tensor(sentences, &Device::Cpu).unwrap().0
+    tokenizer()
+        .encode_batch_tensor(sentences, &Device::Cpu)
+        .unwrap()
+        .0
 }
 
 const SENTENCES: [&str; 3] = [
@@ -46,19 +49,44 @@ fn every_parameter_gets_a_gradient_and_the_embeddings_none() {
     let e = enc.encode_t(&x, true).unwrap();
     let grads = e.sqr().unwrap().mean_all().unwrap().backward().unwrap();
     let data = vm.data().lock().unwrap();
-    assert_eq!(data.len(), 2 * cfg.widths.len() + 2, "embeddings are not variables");
+    assert_eq!(
+        data.len(),
+        2 * cfg.widths.len() + 2,
+        "embeddings are not variables"
+    );
     for (name, var) in data.iter() {
-        let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("no grad for {name}"));
-        let norm = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        let g = grads
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("no grad for {name}"));
+        let norm = g
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!(norm > 0.0 && norm.is_finite(), "{name}: {norm}");
     }
-    assert!(grads.get(enc.embeddings()).is_none(), "embeddings must stay frozen");
+    assert!(
+        grads.get(enc.embeddings()).is_none(),
+        "embeddings must stay frozen"
+    );
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
     assert_eq!(
         names,
-        ["ngram1.bias", "ngram1.weight", "ngram2.bias", "ngram2.weight", "ngram3.bias",
-         "ngram3.weight", "ngram4.bias", "ngram4.weight", "proj.bias", "proj.weight"]
+        [
+            "ngram1.bias",
+            "ngram1.weight",
+            "ngram2.bias",
+            "ngram2.weight",
+            "ngram3.bias",
+            "ngram3.weight",
+            "ngram4.bias",
+            "ngram4.weight",
+            "proj.bias",
+            "proj.weight"
+        ]
     );
     assert_eq!(data["ngram3.weight"].as_tensor().dims(), &[8, 3, 50]);
 }
@@ -70,7 +98,14 @@ fn dropout_only_in_training_and_sentences_differ() {
     let (_vm, enc) = build(&cfg);
     let x = ids(&SENTENCES);
     let diff = |a: &Tensor, b: &Tensor| {
-        (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
     };
     let a = enc.encode_t(&x, false).unwrap();
     assert_eq!(diff(&a, &enc.encode_t(&x, false).unwrap()), 0.0);
@@ -83,16 +118,28 @@ fn dropout_only_in_training_and_sentences_differ() {
 fn bad_ids_are_errors() {
     let (_vm, enc) = build(&NgramCnnConfig::tiny());
     let short = Tensor::zeros((2, 10), DType::U32, &Device::Cpu).unwrap();
-    assert!(matches!(enc.encode_t(&short, false), Err(Error::Shape { what: "ids", .. })));
+    assert!(matches!(
+        enc.encode_t(&short, false),
+        Err(Error::Shape { what: "ids", .. })
+    ));
     let floats = Tensor::zeros((2, 15), DType::F32, &Device::Cpu).unwrap();
-    assert!(matches!(enc.encode_t(&floats, false), Err(Error::Shape { .. })));
+    assert!(matches!(
+        enc.encode_t(&floats, false),
+        Err(Error::Shape { .. })
+    ));
     let big = Tensor::full(u32::MAX, (1, 15), &Device::Cpu).unwrap();
-    assert!(matches!(enc.encode_t(&big, false), Err(Error::TokenId { .. })));
+    assert!(matches!(
+        enc.encode_t(&big, false),
+        Err(Error::TokenId { .. })
+    ));
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
     let wrong = Tensor::zeros((10, 7), DType::F32, &Device::Cpu).unwrap();
     assert!(matches!(
         NgramCnn::new(&NgramCnnConfig::tiny(), wrong, vb),
-        Err(Error::Shape { what: "embeddings", .. })
+        Err(Error::Shape {
+            what: "embeddings",
+            ..
+        })
     ));
 }

@@ -16,7 +16,10 @@ fn the_shipped_subset_loads_with_known_values() {
     for (a, b) in the.iter().zip([0.418, 0.24968, -0.41242, 0.1217, 0.34527]) {
         assert!((a - b).abs() < 2e-3, "{a} vs {b} (f16 rounding only)");
     }
-    assert!(g.vector("quadrilateral").is_some(), "rare required word kept");
+    assert!(
+        g.vector("quadrilateral").is_some(),
+        "rare required word kept"
+    );
 }
 
 #[test]
@@ -35,18 +38,29 @@ fn every_required_word_is_in_the_subset() {
 
 fn write(dir: &Path, name: &str, content: &[u8]) -> std::path::PathBuf {
     let p = dir.join(name);
-    std::fs::File::create(&p).unwrap().write_all(content).unwrap();
+    std::fs::File::create(&p)
+        .unwrap()
+        .write_all(content)
+        .unwrap();
     p
 }
 
 #[test]
 fn text_format_loads_and_skips_blank_lines() {
     let dir = tempfile::tempdir().unwrap();
-    let p = write(dir.path(), "ok.txt", b"red 1 2 3\n\nbowl 4 5 6\r\nred 7 8 9\n");
+    let p = write(
+        dir.path(),
+        "ok.txt",
+        b"red 1 2 3\n\nbowl 4 5 6\r\nred 7 8 9\n",
+    );
     let g = Glove::load_text(&p, None).unwrap();
     assert_eq!((g.len(), g.dim()), (2, 3));
     assert_eq!(g.vector("bowl"), Some(&[4f32, 5., 6.][..]));
-    assert_eq!(g.vector("red"), Some(&[1f32, 2., 3.][..]), "first occurrence wins");
+    assert_eq!(
+        g.vector("red"),
+        Some(&[1f32, 2., 3.][..]),
+        "first occurrence wins"
+    );
     let src = GloveSource::Text {
         path: p,
         dim: Some(3),
@@ -74,7 +88,18 @@ fn a_wrong_dimension_names_file_and_line() {
     assert!(msg.contains("dim.txt:3:"), "{msg}");
     // An explicit dimension is checked from the first line on.
     let err = Glove::load_text(&p, Some(50)).unwrap_err();
-    assert!(matches!(err, Error::GloveDimension { line: 1, expected: 50, found: 3, .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            Error::GloveDimension {
+                line: 1,
+                expected: 50,
+                found: 3,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
 }
 
 #[test]
@@ -91,17 +116,30 @@ fn a_broken_line_names_file_and_line() {
             matches!(&err, Error::GloveParse { line: l, .. } if *l == line),
             "{name}: {err:?}"
         );
-        assert!(err.to_string().contains(&format!("{name}:{line}:")), "{err}");
+        assert!(
+            err.to_string().contains(&format!("{name}:{line}:")),
+            "{err}"
+        );
     }
     let p = write(dir.path(), "word_only.txt", b"a 1 2\nlonely\n");
     assert!(matches!(
         Glove::load_text(&p, None),
-        Err(Error::GloveDimension { line: 2, found: 0, .. })
+        Err(Error::GloveDimension {
+            line: 2,
+            found: 0,
+            ..
+        })
     ));
     let p = write(dir.path(), "empty.txt", b"\n\n");
-    assert!(matches!(Glove::load_text(&p, None), Err(Error::GloveParse { .. })));
+    assert!(matches!(
+        Glove::load_text(&p, None),
+        Err(Error::GloveParse { .. })
+    ));
     let missing = dir.path().join("nope.txt");
-    assert!(matches!(Glove::load_text(&missing, None), Err(Error::Io { .. })));
+    assert!(matches!(
+        Glove::load_text(&missing, None),
+        Err(Error::Io { .. })
+    ));
 }
 
 #[test]
@@ -112,7 +150,10 @@ fn an_inconsistent_subset_is_an_asset_error() {
     let tensors = std::collections::HashMap::from([("vectors".to_owned(), t)]);
     candle_core::safetensors::save(&tensors, dir.path().join(mpn_lang::SUBSET_VECTORS)).unwrap();
     write(dir.path(), mpn_lang::SUBSET_VOCAB, b"a\nb\nc\n");
-    assert!(matches!(Glove::load_subset(dir.path()), Err(Error::Asset { .. })));
+    assert!(matches!(
+        Glove::load_subset(dir.path()),
+        Err(Error::Asset { .. })
+    ));
     write(dir.path(), mpn_lang::SUBSET_VOCAB, b"a\nb\n");
     let g = Glove::load_subset(dir.path()).unwrap();
     assert_eq!((g.len(), g.dim()), (2, 4));

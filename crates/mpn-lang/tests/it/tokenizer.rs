@@ -48,7 +48,10 @@ fn long_sentences_are_truncated() {
     let e = t.encode(&s).unwrap();
     assert!(e.truncated);
     assert_eq!((e.ids.len(), e.n_tokens), (15, 15));
-    assert_eq!(t.decode(&e.ids), "put the red cube into the bowl put the red cube into the bowl put");
+    assert_eq!(
+        t.decode(&e.ids),
+        "put the red cube into the bowl put the red cube into the bowl put"
+    );
     let exact = "a b c d e f g h i j k l m n o";
     let e = t.encode(exact).unwrap();
     assert!(!e.truncated && e.n_tokens == 15);
@@ -57,7 +60,13 @@ fn long_sentences_are_truncated() {
 #[test]
 fn hostile_sentences_have_documented_fallbacks() {
     let t = tokenizer();
-    for s in ["", "   ", "\t\n\r ", "\u{0}\u{7}\u{1b}[31m", "\u{200b}\u{feff}"] {
+    for s in [
+        "",
+        "   ",
+        "\t\n\r ",
+        "\u{0}\u{7}\u{1b}[31m",
+        "\u{200b}\u{feff}",
+    ] {
         let e = t.encode(s).unwrap();
         assert!(
             e.n_tokens == 0 || e.ids[..e.n_tokens].iter().all(|&i| i != Tokenizer::PAD_ID),
@@ -66,7 +75,12 @@ fn hostile_sentences_have_documented_fallbacks() {
         assert_eq!(e.ids.len(), 15);
     }
     assert_eq!(t.encode("").unwrap().n_tokens, 0);
-    assert!(t.encode("\u{0}\u{1}\u{2}").unwrap().ids.iter().all(|&i| i == 0));
+    assert!(t
+        .encode("\u{0}\u{1}\u{2}")
+        .unwrap()
+        .ids
+        .iter()
+        .all(|&i| i == 0));
     let emoji = t.encode("🤖 put 🔴 cube 🥣").unwrap();
     assert_eq!(emoji.unknown_words, vec!["🤖", "🔴", "🥣"]);
     let unknown = t.encode("qwzx vbnmq zzzyx").unwrap();
@@ -76,7 +90,10 @@ fn hostile_sentences_have_documented_fallbacks() {
     let e = t.encode(&huge).unwrap();
     assert!(e.truncated && e.n_tokens == 15);
     let too_big = "a".repeat(MAX_SENTENCE_BYTES + 1);
-    assert!(matches!(t.encode(&too_big), Err(Error::SentenceTooLong { .. })));
+    assert!(matches!(
+        t.encode(&too_big),
+        Err(Error::SentenceTooLong { .. })
+    ));
 }
 
 #[test]
@@ -113,7 +130,14 @@ fn config_and_source_rebuild_the_same_tokenizer() {
     // Defaults fill missing fields.
     let minimal: TokenizerConfig = serde_json::from_str(r#"{"sentence_len": 15}"#).unwrap();
     assert_eq!(minimal, TokenizerConfig::default());
-    assert!(Tokenizer::new(glove(), &TokenizerConfig { sentence_len: 0, ..cfg }).is_err());
+    assert!(Tokenizer::new(
+        glove(),
+        &TokenizerConfig {
+            sentence_len: 0,
+            ..cfg
+        }
+    )
+    .is_err());
 }
 
 #[test]
@@ -124,8 +148,24 @@ fn embedding_rows_follow_the_ids() {
     let id = t.token_to_id("red").unwrap() as usize;
     let row = m.get(id).unwrap().to_vec1::<f32>().unwrap();
     assert_eq!(row, glove().vector("red").unwrap());
-    let pad = m.get(0).unwrap().abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
-    let unk = m.get(1).unwrap().abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+    let pad = m
+        .get(0)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    let unk = m
+        .get(1)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert_eq!((pad, unk), (0.0, 0.0), "default <unk> vector is zero");
 }
 
@@ -148,13 +188,18 @@ proptest! {
 
 fn check_invariants(s: &str) -> Result<(), TestCaseError> {
     let t = tokenizer();
-    let e = t.encode(s).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    let e = t
+        .encode(s)
+        .map_err(|e| TestCaseError::fail(e.to_string()))?;
     prop_assert_eq!(e.ids.len(), 15);
     prop_assert!(e.n_tokens <= 15);
     prop_assert!(e.ids.iter().all(|&i| (i as usize) < t.vocab_size()));
     prop_assert!(e.ids[e.n_tokens..].iter().all(|&i| i == Tokenizer::PAD_ID));
     prop_assert!(e.ids[..e.n_tokens].iter().all(|&i| i != Tokenizer::PAD_ID));
-    let unk = e.ids[..e.n_tokens].iter().filter(|&&i| i == Tokenizer::UNK_ID).count();
+    let unk = e.ids[..e.n_tokens]
+        .iter()
+        .filter(|&&i| i == Tokenizer::UNK_ID)
+        .count();
     prop_assert_eq!(unk, e.unknown_words.len());
     Ok(())
 }

@@ -71,8 +71,13 @@ fn naive(x: &Tensor, w: &Tensor, b: Option<&Tensor>, c: &Case) -> candle_core::R
             let patch = xp
                 .index_select(&Tensor::new(rows.as_slice(), dev)?, 2)?
                 .index_select(&Tensor::new(cols.as_slice(), dev)?, 3)?; // (B, C_in, oh, ow)
-            let p2 = patch.permute((0, 2, 3, 1))?.reshape((c.b * oh * ow, c.c_in))?;
-            let wij = w.narrow(2, i, 1)?.narrow(3, j, 1)?.reshape((c.c_out, c.c_in))?;
+            let p2 = patch
+                .permute((0, 2, 3, 1))?
+                .reshape((c.b * oh * ow, c.c_in))?;
+            let wij = w
+                .narrow(2, i, 1)?
+                .narrow(3, j, 1)?
+                .reshape((c.c_out, c.c_in))?;
             let t = p2.matmul(&wij.t()?)?; // (B·oh·ow, C_out)
             y = Some(match y {
                 None => t,
@@ -132,7 +137,10 @@ fn check(c: &Case, dtype: DType, tol: f64, seed: u64) -> candle_core::Result<boo
 
     let slow = naive(&x, &w, b, c)?;
     let d = rel_diff(&slow, &theirs);
-    assert!(d < tol, "the naive reference differs from candle by {d:e} for {c:?}");
+    assert!(
+        d < tol,
+        "the naive reference differs from candle by {d:e} for {c:?}"
+    );
 
     let r = rnd(ours.dims())?;
     let g_ours = (&ours * &r)?.sum_all()?.backward()?;
@@ -147,14 +155,26 @@ fn check(c: &Case, dtype: DType, tol: f64, seed: u64) -> candle_core::Result<boo
         vars.push(("bias", &bias));
     }
     for (name, v) in vars {
-        let a = g_ours.get(v).unwrap_or_else(|| panic!("no grad for {name}, {c:?}"));
-        let e = g_slow.get(v).unwrap_or_else(|| panic!("no reference grad for {name}"));
+        let a = g_ours
+            .get(v)
+            .unwrap_or_else(|| panic!("no grad for {name}, {c:?}"));
+        let e = g_slow
+            .get(v)
+            .unwrap_or_else(|| panic!("no reference grad for {name}"));
         let d = rel_diff(a, e);
-        assert!(d < tol, "grad of {name} differs from naive by {d:e} for {c:?}");
+        assert!(
+            d < tol,
+            "grad of {name} differs from naive by {d:e} for {c:?}"
+        );
         if let Some(gc) = &g_candle {
-            let e = gc.get(v).unwrap_or_else(|| panic!("no candle grad for {name}"));
+            let e = gc
+                .get(v)
+                .unwrap_or_else(|| panic!("no candle grad for {name}"));
             let d = rel_diff(a, e);
-            assert!(d < tol, "grad of {name} differs from candle by {d:e} for {c:?}");
+            assert!(
+                d < tol,
+                "grad of {name} differs from candle by {d:e} for {c:?}"
+            );
         }
     }
     Ok(g_candle.is_some())
@@ -169,7 +189,10 @@ fn random_shapes_match_candle_f64() -> candle_core::Result<()> {
         with_candle += usize::from(check(&c, DType::F64, 1e-10, 1000 + i)?);
     }
     // Most cases must also have been checked against candle's own gradients.
-    assert!(with_candle >= 30, "candle's backward ran on {with_candle}/60 cases");
+    assert!(
+        with_candle >= 30,
+        "candle's backward ran on {with_candle}/60 cases"
+    );
     Ok(())
 }
 
@@ -260,7 +283,11 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
     // relu(conv3×3,s1,p1(h) + conv1×1,s2(x) + b): the residual block's second half.
     use mpn_vision::conv::{conv2d_sum, ConvInput};
     let dev = Device::Cpu;
-    for (b, c_in, c, hw, relu) in [(5, 3, 4, 9, true), (9, 4, 16, 16, false), (1, 2, 3, 2, true)] {
+    for (b, c_in, c, hw, relu) in [
+        (5, 3, 4, 9, true),
+        (9, 4, 16, 16, false),
+        (1, 2, 3, 2, true),
+    ] {
         let oh = (hw - 1) / 2 + 1;
         let x = Var::randn(0f64, 1., (b, c_in, hw, hw), &dev)?;
         let h = Var::randn(0f64, 1., (b, c, oh, oh), &dev)?;
@@ -268,8 +295,18 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
         let ws = Var::randn(0f64, 1., (c, c_in, 1, 1), &dev)?;
         let bias = Var::randn(0f64, 1., c, &dev)?;
         let inputs = [
-            ConvInput { x: &h, w: &w2, stride: 1, padding: 1 },
-            ConvInput { x: &x, w: &ws, stride: 2, padding: 0 },
+            ConvInput {
+                x: &h,
+                w: &w2,
+                stride: 1,
+                padding: 1,
+            },
+            ConvInput {
+                x: &x,
+                w: &ws,
+                stride: 2,
+                padding: 0,
+            },
         ];
         let ours = conv2d_sum(&inputs, Some(&bias), relu)?;
         let mut reference = (h.conv2d(&w2, 1, 1, 1, 1)? + x.conv2d(&ws, 0, 2, 1, 1)?)?
@@ -281,7 +318,13 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
         let r = Tensor::randn(0f64, 1., ours.dims(), &dev)?;
         let ga = (&ours * &r)?.sum_all()?.backward()?;
         let gb = (&reference * &r)?.sum_all()?.backward()?;
-        for (name, v) in [("x", &x), ("h", &h), ("w2", &w2), ("ws", &ws), ("bias", &bias)] {
+        for (name, v) in [
+            ("x", &x),
+            ("h", &h),
+            ("w2", &w2),
+            ("ws", &ws),
+            ("bias", &bias),
+        ] {
             let d = rel_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
             assert!(d < 1e-10, "grad of {name} differs by {d:e}");
         }
@@ -290,8 +333,18 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
     let x = Tensor::zeros((1, 2, 8, 8), DType::F32, &dev)?;
     let w = Tensor::zeros((3, 2, 3, 3), DType::F32, &dev)?;
     let bad = [
-        ConvInput { x: &x, w: &w, stride: 1, padding: 1 },
-        ConvInput { x: &x, w: &w, stride: 2, padding: 1 },
+        ConvInput {
+            x: &x,
+            w: &w,
+            stride: 1,
+            padding: 1,
+        },
+        ConvInput {
+            x: &x,
+            w: &w,
+            stride: 2,
+            padding: 1,
+        },
     ];
     assert!(conv2d_sum(&bad, None, false).is_err());
     assert!(conv2d_sum(&[], None, false).is_err());

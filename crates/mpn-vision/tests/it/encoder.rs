@@ -58,7 +58,13 @@ fn every_parameter_gets_a_nonzero_gradient() {
         let g = grads
             .get(var.as_tensor())
             .unwrap_or_else(|| panic!("no gradient for {name}"));
-        let norm = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        let norm = g
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!(norm > 0.0 && norm.is_finite(), "{name}: |grad| = {norm}");
     }
 }
@@ -81,9 +87,18 @@ fn weight_names_are_stable() {
     ] {
         assert!(names.contains(&want), "{want} missing from {names:?}");
     }
-    assert_eq!(data["blocks.0.conv1.weight"].as_tensor().dims(), &[4, 4, 3, 3]);
-    assert_eq!(data["blocks.0.shortcut.weight"].as_tensor().dims(), &[4, 4, 1, 1]);
-    assert_eq!(data["sentence_map.weight"].as_tensor().dims(), &[32 * 32, 16]);
+    assert_eq!(
+        data["blocks.0.conv1.weight"].as_tensor().dims(),
+        &[4, 4, 3, 3]
+    );
+    assert_eq!(
+        data["blocks.0.shortcut.weight"].as_tensor().dims(),
+        &[4, 4, 1, 1]
+    );
+    assert_eq!(
+        data["sentence_map.weight"].as_tensor().dims(),
+        &[32 * 32, 16]
+    );
 }
 
 #[test]
@@ -95,7 +110,14 @@ fn dropout_only_in_training() {
     let a = enc.encode_t(&img, &s, false).unwrap();
     let b = enc.encode_t(&img, &s, false).unwrap();
     let diff = |x: &Tensor, y: &Tensor| {
-        (x - y).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
+        (x - y)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
     };
     assert_eq!(diff(&a, &b), 0.0, "eval must be deterministic");
     let t = enc.encode_t(&img, &s, true).unwrap();
@@ -109,7 +131,14 @@ fn the_sentence_changes_the_embedding() {
     let (img, s) = inputs(&cfg, 2);
     let a = enc.encode_t(&img, &s, false).unwrap();
     let b = enc.encode_t(&img, &(s * 2.0).unwrap(), false).unwrap();
-    let d = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+    let d = (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert!(d > 1e-6, "{d}");
 }
 
@@ -126,7 +155,9 @@ fn wrong_shapes_are_errors_naming_the_argument() {
     }
     let s3 = Tensor::zeros((3, cfg.sentence_dim), DType::F32, &dev).unwrap();
     match enc.encode_t(&img, &s3, false) {
-        Err(Error::Shape { what: "sentence", .. }) => {}
+        Err(Error::Shape {
+            what: "sentence", ..
+        }) => {}
         other => panic!("{other:?}"),
     }
     let mut bad = cfg.clone();
@@ -135,7 +166,10 @@ fn wrong_shapes_are_errors_naming_the_argument() {
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
     assert!(matches!(
         ResidualEncoder::new(&bad, vb),
-        Err(Error::InvalidConfig { field: "channels", .. })
+        Err(Error::InvalidConfig {
+            field: "channels",
+            ..
+        })
     ));
 }
 
@@ -161,5 +195,8 @@ fn normalized_u8_images_feed_the_encoder() {
     );
     assert!((-1.0..=1.0).contains(&lo) && (-1.0..=1.0).contains(&hi));
     let s = Tensor::zeros((2, cfg.sentence_dim), DType::F32, &Device::Cpu).unwrap();
-    assert_eq!(enc.encode_t(&img, &s, false).unwrap().dims(), &[2, cfg.out_dim]);
+    assert_eq!(
+        enc.encode_t(&img, &s, false).unwrap().dims(),
+        &[2, cfg.out_dim]
+    );
 }
