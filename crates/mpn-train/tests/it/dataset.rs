@@ -388,3 +388,34 @@ fn eval_seeds_never_coincide_with_training_seeds() {
     // Different dataset seeds give different episodes.
     assert_ne!(episode_seed(0, 0), episode_seed(1, 0));
 }
+
+#[test]
+fn failed_demonstrations_are_resampled_deterministically() {
+    // A high approach waypoint makes some scenes undemonstrable (IK branch jumps).
+    let mut p = DataPreset::tiny().with_episodes(32, Some(4)).unwrap();
+    p.demo.approach_height = 0.45;
+    let cfg = p.config(0);
+    let t = tempfile::tempdir().unwrap();
+    let r = gen(t.path(), &cfg, None, false).unwrap();
+    assert!(r.resampled > 0, "expected some resamples");
+    let ds = Dataset::open(t.path()).unwrap();
+    assert_eq!(ds.manifest().resampled, r.resampled);
+    let all = ds.all();
+    let total: usize = all.resampled.iter().map(|&k| k as usize).sum();
+    assert_eq!(total, r.resampled);
+    for i in 0..all.n {
+        let k = all.resampled[i] as u32;
+        assert_eq!(
+            all.scene_seeds[i],
+            scene_seed(0, i as u64, k),
+            "episode {i}"
+        );
+    }
+    // No demonstrable scene at all: a clear error, no dataset files left behind.
+    p.demo.approach_height = 0.6;
+    let cfg = p.with_episodes(1, Some(0)).unwrap().config(0);
+    let d = t.path().join("bad");
+    let e = gen(&d, &cfg, None, false).unwrap_err();
+    assert!(err_text(e).contains("no demonstrable scene"));
+    assert!(files(&d).is_empty(), "{:?}", files(&d).keys());
+}
