@@ -168,6 +168,8 @@ impl Policy for MpnPolicy {
             return Ok(out);
         }
         let (input, _) = self.input(obs)?;
+        // Reproducible MC passes: the same observations give the same spread.
+        self.model.reseed(0x4D43_5F44_524F_5055);
         for _ in 0..passes {
             let (_, goal) = self.model.params_t(&input, true)?;
             for (o, g) in out.iter_mut().zip(self.goals_of(&goal)?) {

@@ -13,8 +13,12 @@
 //! out in normalized space and mapping back is exact, and the loss is well scaled across
 //! joints and the gripper.
 
-use candle_core::{DType, Device, Module, ModuleT, Tensor};
-use candle_nn::{Dropout, Linear, VarBuilder};
+use std::sync::Mutex;
+
+use candle_core::{DType, Device, Module, Tensor};
+use candle_nn::{Linear, VarBuilder};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use mpn_dmp::{Dmp, DmpConfig, DmpParams};
 use mpn_lang::{NgramCnn, NgramCnnConfig, SentenceEncoder};
 use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
@@ -162,11 +166,39 @@ impl MpnConfig {
     }
 }
 
+/// Inverted dropout whose masks come from a seeded ChaCha RNG the model owns (candle's CPU
+/// RNG cannot be seeded), so training runs and MC passes are reproducible.
+struct SeededDropout {
+    p: f32,
+    rng: std::sync::Arc<Mutex<ChaCha8Rng>>,
+}
+
+impl SeededDropout {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        if !train || self.p == 0.0 {
+            return Ok(x.clone());
+        }
+        let keep = 1.0 - self.p;
+        let n = x.elem_count();
+        let mask: Vec<f32> = {
+            let mut rng = self.rng.lock().map_err(|_| TrainError::InvalidArgument {
+                what: "dropout",
+                message: "RNG lock poisoned".into(),
+            })?;
+            (0..n)
+                .map(|_| if rng.random::<f32>() < keep { 1.0 / keep } else { 0.0 })
+                .collect()
+        };
+        let mask = Tensor::from_vec(mask, x.dims(), x.device())?.to_dtype(x.dtype())?;
+        Ok((x * mask)?)
+    }
+}
+
 /// A two-layer perceptron with ReLU and dropout between the layers.
 struct Mlp {
     l1: Linear,
     l2: Linear,
-    dropout: Dropout,
+    dropout: SeededDropout,
 }
 
 impl Mlp {
@@ -174,13 +206,13 @@ impl Mlp {
         input: usize,
         hidden: usize,
         out: usize,
-        dropout: f32,
+        dropout: SeededDropout,
         vb: VarBuilder<'_>,
     ) -> Result<Self> {
         Ok(Self {
             l1: candle_nn::linear(input, hidden, vb.pp("l1"))?,
             l2: candle_nn::linear(hidden, out, vb.pp("l2"))?,
-            dropout: Dropout::new(dropout),
+            dropout,
         })
     }
 
@@ -217,10 +249,11 @@ pub struct Mpn {
     language: NgramCnn,
     vision: ResidualEncoder,
     shared: Linear,
-    dropout: Dropout,
+    dropout: SeededDropout,
     weights_head: Mlp,
     goal_head: Mlp,
     dmp: Dmp,
+    rng: std::sync::Arc<Mutex<ChaCha8Rng>>,
 }
 
 impl Mpn {
@@ -233,18 +266,23 @@ impl Mpn {
         let vision = ResidualEncoder::new(&cfg.vision, vb.pp("vision"))?;
         let shared = candle_nn::linear(vision.out_dim(), cfg.hidden, vb.pp("shared"))?;
         let k = cfg.dmp.basis;
+        let rng = std::sync::Arc::new(Mutex::new(ChaCha8Rng::seed_from_u64(0)));
+        let drop = || SeededDropout {
+            p: cfg.dropout,
+            rng: rng.clone(),
+        };
         let weights_head = Mlp::new(
             cfg.hidden,
             cfg.head_hidden,
             DOFS * k,
-            cfg.dropout,
+            drop(),
             vb.pp("weights_head"),
         )?;
         let goal_head = Mlp::new(
             cfg.hidden,
             cfg.head_hidden,
             DOFS,
-            cfg.dropout,
+            drop(),
             vb.pp("goal_head"),
         )?;
         let mut dmp = Dmp::new(cfg.dmp.dmp_config(), vb.device(), DType::F32)?;
@@ -255,11 +293,20 @@ impl Mpn {
             language,
             vision,
             shared,
-            dropout: Dropout::new(cfg.dropout),
+            dropout: drop(),
             weights_head,
             goal_head,
             dmp,
+            rng,
         })
+    }
+
+    /// Reseeds the dropout RNG: the trainer does so before every step and MC sampling
+    /// before every batch, so stochastic passes are reproducible.
+    pub fn reseed(&self, seed: u64) {
+        if let Ok(mut r) = self.rng.lock() {
+            *r = ChaCha8Rng::seed_from_u64(seed);
+        }
     }
 
     /// The configuration.

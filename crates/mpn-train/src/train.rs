@@ -498,7 +498,6 @@ pub fn train(
     write_json(&dir.config(), &cfg)?;
 
     // Model and optimizer, seeded.
-    dev.set_seed(p.seed).ok();
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
     let model = Mpn::new(&cfg.model, opts.embeddings.clone(), vb)?;
