@@ -1,6 +1,6 @@
 //! The sentence-conditioned residual image encoder.
 
-use crate::conv::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
+use crate::conv::{cat_channels, conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
 use crate::{Error, Result};
 use candle_core::{Module, ModuleT, Tensor};
 use candle_nn::{Dropout, Linear, VarBuilder};
@@ -346,7 +346,7 @@ impl ResidualEncoder {
             .sentence_activation
             .apply(&self.sentence_map.forward(sentence)?)?
             .reshape((b, 1, h, w))?;
-        let mut x = Tensor::cat(&[image, &map], 1)?;
+        let mut x = cat_channels(image, &map)?;
         for block in &self.blocks {
             x = block.forward(&x)?;
         }

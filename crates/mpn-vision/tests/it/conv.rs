@@ -350,3 +350,20 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
     assert!(conv2d_sum(&[], None, false).is_err());
     Ok(())
 }
+
+#[test]
+fn cat_channels_matches_candle_cat() -> candle_core::Result<()> {
+    use mpn_vision::conv::cat_channels;
+    let dev = Device::Cpu;
+    let img = Tensor::randn(0f32, 1., (3, 2, 4, 5), &dev)?;
+    let map = Var::randn(0f32, 1., (3, 1, 4, 5), &dev)?;
+    let ours = cat_channels(&img, &map)?;
+    let theirs = Tensor::cat(&[&img, map.as_tensor()], 1)?;
+    assert_eq!(rel_diff(&ours, &theirs), 0.0);
+    let r = Tensor::randn(0f32, 1., ours.dims(), &dev)?;
+    let ga = (&ours * &r)?.sum_all()?.backward()?;
+    let gb = (&theirs * &r)?.sum_all()?.backward()?;
+    assert_eq!(rel_diff(ga.get(&map).unwrap(), gb.get(&map).unwrap()), 0.0);
+    assert!(ga.get(&img).is_none(), "no gradient for the constant image");
+    Ok(())
+}
