@@ -35,8 +35,9 @@ use candle_core::{
 };
 use rayon::prelude::*;
 
-/// Target size in bytes of one chunk's column matrix (the per-core L2 cache is 2 MiB here).
-pub const CHUNK_BYTES: usize = 512 * 1024;
+/// Target size in bytes of one chunk's column matrix (the per-core L2 cache is 2 MiB here;
+/// larger chunks also mean fewer matmul calls, each of which has a fixed cost in candle).
+pub const CHUNK_BYTES: usize = 2 * 1024 * 1024;
 
 /// Geometry of an im2col / col2im transform on `(B, C, H, W)` images (dilation 1, one group).
 ///
@@ -493,6 +494,7 @@ impl SumConvOp {
             wt_parts.push(wt.narrow(0, row0, g.rows())?.contiguous()?);
             row0 += g.rows();
         }
+        let wt_inputs = wt.narrow(0, 0, row0)?.contiguous()?;
         let mut dxs: Vec<Vec<T>> = self
             .geoms
             .iter()
@@ -557,10 +559,25 @@ impl SumConvOp {
                 } else {
                     None
                 };
-                for ((g, wt_i), dx) in self.geoms.iter().zip(&wt_parts).zip(dx_c.iter_mut()) {
-                    if let Some(dx) = dx {
-                        let dcols = wt_i.matmul(&d)?; // (K_i, bc·N)
-                        with_slice::<T, _>(&dcols, |dc| col2im(dc, bc, g, dx, false))?;
+                if dx_c.iter().all(Option::is_some) {
+                    // Every input wants its gradient: one matmul for all of them.
+                    let dcols = wt_inputs.matmul(&d)?; // (K_1 + K_2, bc·N)
+                    with_slice::<T, _>(&dcols, |dc| {
+                        let mut row0 = 0;
+                        for (g, dx) in self.geoms.iter().zip(dx_c.iter_mut()) {
+                            let rows = &dc[row0 * bc * n..(row0 + g.rows()) * bc * n];
+                            if let Some(dx) = dx {
+                                col2im(rows, bc, g, dx, false);
+                            }
+                            row0 += g.rows();
+                        }
+                    })?;
+                } else {
+                    for ((g, wt_i), dx) in self.geoms.iter().zip(&wt_parts).zip(dx_c.iter_mut()) {
+                        if let Some(dx) = dx {
+                            let dcols = wt_i.matmul(&d)?; // (K_i, bc·N)
+                            with_slice::<T, _>(&dcols, |dc| col2im(dc, bc, g, dx, false))?;
+                        }
                     }
                 }
                 Ok(dwt)
