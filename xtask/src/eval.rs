@@ -1,10 +1,299 @@
-//! `cargo xtask eval` (filled by the evaluation work).
+//! `cargo xtask eval`: evaluate a checkpoint in physics on fresh scenes per condition,
+//! with 95 % intervals and the MC-dropout uncertainty test; writes a JSON report and a
+//! Markdown report with figures.
+
+use std::path::{Path, PathBuf};
+use std::time::SystemTime;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use mpn_train::checkpoint::MpnPolicy;
+use mpn_train::eval::{evaluate, write_report, EvalCondition, EvalOptions, EvalReport};
+
+const AFTER_HELP: &str = "\
+Conditions (500 fresh scenes each by default; seeds never meet the training data's):
+  color, size, shape  only that feature tells the target apart; the command names only it
+  heldout_words       held-out synonyms/templates, minimal naming, 3-5 bowls
+  six_bowls           six bowls (training scenes hold 3-5), minimal naming
+
+Uncertainty: min(episodes, 200) scenes, each with a valid command and one naming an absent
+bowl kind, --mc-samples stochastic passes; AUROC of the goal spread for invalid commands.
+
+Checkpoint (when --checkpoint is absent): assets/checkpoints/mpn if it exists, else the newest
+runs/*/ holding model.safetensors (its best/ when present).
+Outputs: --report DIR (default <checkpoint>/eval, or runs/eval-<name> for assets/ checkpoints)
+gets report.md and PNGs; --json FILE (default <report>/eval.json). Schema: docs/evaluation.md.
+
+Examples:
+  cargo xtask eval
+  cargo xtask eval --checkpoint runs/quick/best --episodes 100 --mc-samples 10
+  cargo xtask eval --conditions color,shape --json /tmp/eval.json";
 
 /// Arguments of `eval`.
-#[derive(clap::Args)]
-pub struct Args {}
+#[derive(clap::Args, Clone, Debug)]
+#[command(after_long_help = AFTER_HELP)]
+pub struct Args {
+    /// Checkpoint directory (config.json + model.safetensors); default: see below.
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Scenarios per condition.
+    #[arg(long, default_value_t = 500)]
+    pub episodes: usize,
+    /// Evaluation seed (any u64; use the training dataset's seed, 0 by default, so that no
+    /// evaluation scene can be a training scene).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Stochastic forward passes per uncertainty command (0 skips the uncertainty test).
+    #[arg(long, default_value_t = 30)]
+    pub mc_samples: usize,
+    /// Uncertainty scenes (default min(episodes, 200)).
+    #[arg(long)]
+    pub uncertainty_scenes: Option<usize>,
+    /// Conditions to run, comma-separated.
+    #[arg(long, value_delimiter = ',', value_parser = parse_condition,
+          default_value = "color,size,shape,heldout_words,six_bowls")]
+    pub conditions: Vec<EvalCondition>,
+    /// Write the JSON report here (default <report>/eval.json).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write report.md and the figures into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Observations per policy call.
+    #[arg(long, default_value_t = 64)]
+    pub batch_size: usize,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn parse_condition(s: &str) -> std::result::Result<EvalCondition, String> {
+    s.trim().parse().map_err(|e: mpn_train::TrainError| e.to_string())
+}
+
+/// The workspace root (default checkpoint and run paths are relative to it).
+pub(crate) fn workspace_root() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    root.canonicalize().unwrap_or(root)
+}
+
+/// Sets the worker-thread count of rayon (and of candle/gemm, which read the variable).
+pub(crate) fn set_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(n) = threads {
+        anyhow::ensure!(n > 0, "--threads must be at least 1");
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    }
+    Ok(())
+}
+
+fn checked(dir: &Path) -> Result<PathBuf> {
+    if !dir.is_dir() {
+        bail!(
+            "checkpoint {} does not exist (a checkpoint is a directory with config.json and model.safetensors, e.g. runs/quick/best)",
+            dir.display()
+        );
+    }
+    if !dir.join("model.safetensors").is_file() {
+        bail!(
+            "checkpoint {} has no model.safetensors (a checkpoint is a directory with config.json and model.safetensors, e.g. runs/quick/best)",
+            dir.display()
+        );
+    }
+    Ok(dir.to_path_buf())
+}
+
+fn modified(p: &Path) -> SystemTime {
+    std::fs::metadata(p)
+        .and_then(|m| m.modified())
+        .unwrap_or(SystemTime::UNIX_EPOCH)
+}
+
+/// The checkpoint to use: `arg` if given (it must exist), else `assets/checkpoints/mpn` if it
+/// holds weights, else the newest `runs/*/` with `model.safetensors` (its `best/` when that
+/// holds weights too), else an error saying how to get one.
+pub(crate) fn resolve_checkpoint(arg: Option<&Path>) -> Result<PathBuf> {
+    if let Some(p) = arg {
+        return checked(p);
+    }
+    let root = workspace_root();
+    let shipped = root.join("assets/checkpoints/mpn");
+    if shipped.join("model.safetensors").is_file() {
+        return Ok(shipped);
+    }
+    let runs = root.join("runs");
+    let mut newest: Option<(SystemTime, PathBuf)> = None;
+    if let Ok(entries) = std::fs::read_dir(&runs) {
+        for e in entries.flatten() {
+            let dir = e.path();
+            let weights = dir.join("model.safetensors");
+            if !weights.is_file() {
+                continue;
+            }
+            let t = modified(&weights);
+            if newest.as_ref().is_none_or(|(best, _)| t > *best) {
+                newest = Some((t, dir));
+            }
+        }
+    }
+    match newest {
+        Some((_, dir)) if dir.join("best/model.safetensors").is_file() => Ok(dir.join("best")),
+        Some((_, dir)) => Ok(dir),
+        None => bail!(
+            "no checkpoint found: pass --checkpoint DIR, or train one (`cargo xtask train --preset quick`, \
+             or `cargo xtask pipeline`); looked for {} and {}/*/model.safetensors",
+            shipped.display(),
+            runs.display()
+        ),
+    }
+}
+
+/// Loads the trained policy in `dir`, with a message naming the directory.
+pub(crate) fn load_policy(dir: &Path) -> Result<MpnPolicy> {
+    MpnPolicy::load(dir).with_context(|| {
+        format!(
+            "cannot load the checkpoint in {} (its config.json must match its model.safetensors)",
+            dir.display()
+        )
+    })
+}
+
+/// `report` if given, else `<checkpoint>/eval`, or `runs/eval-<name>` for checkpoints
+/// shipped under `assets/`.
+fn default_report_dir(checkpoint: &Path) -> PathBuf {
+    let root = workspace_root();
+    let assets = root.join("assets").canonicalize().ok();
+    let ck = checkpoint.canonicalize().ok();
+    match (assets, ck) {
+        (Some(a), Some(c)) if c.starts_with(&a) => {
+            let name = c
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "checkpoint".into());
+            root.join("runs").join(format!("eval-{name}"))
+        }
+        _ => checkpoint.join("eval"),
+    }
+}
+
+/// Where an evaluation wrote its outputs.
+pub(crate) struct Written {
+    /// The JSON report.
+    pub json: PathBuf,
+    /// `report.md`.
+    pub markdown: PathBuf,
+}
+
+/// Prints the short result table.
+pub(crate) fn print_table(r: &EvalReport) {
+    println!(
+        "{:<14} {:>8} {:>8} {:>17}   target error mean/median/p95 (cm)",
+        "condition", "episodes", "success", "95 % CI"
+    );
+    for (c, cr) in &r.conditions.0 {
+        let err = cr
+            .target_error_cm
+            .as_ref()
+            .map(|t| format!("{:.2} / {:.2} / {:.2}", t.mean, t.median, t.p95))
+            .unwrap_or_else(|| "–".into());
+        println!(
+            "{:<14} {:>8} {:>7.1}% {:>17}   {err}",
+            c.name(),
+            cr.episodes,
+            100.0 * cr.success_rate,
+            format!(
+                "[{:.1}, {:.1}] %",
+                100.0 * cr.wilson95[0],
+                100.0 * cr.wilson95[1]
+            ),
+        );
+    }
+    let u = &r.uncertainty;
+    let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "–".into());
+    if u.scenes > 0 {
+        println!(
+            "uncertainty: {} scenes × {} passes: goal spread valid {} rad, invalid {} rad, AUROC {}",
+            u.scenes,
+            u.mc_samples,
+            f(u.valid_goal_std_mean),
+            f(u.invalid_goal_std_mean),
+            f(u.auroc_invalid)
+        );
+    }
+    println!(
+        "wall time {:.1} s ({:.1} episodes/s)",
+        r.wall_s, r.timing.episodes_per_s
+    );
+}
+
+/// Evaluates the checkpoint `args` name (or the default one) and writes the reports.
+pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
+    set_threads(args.threads)?;
+    let checkpoint = resolve_checkpoint(args.checkpoint.as_deref())?;
+    let policy = load_policy(&checkpoint)?;
+    let opts = EvalOptions {
+        checkpoint: checkpoint.display().to_string(),
+        episodes: args.episodes,
+        seed: args.seed,
+        mc_samples: args.mc_samples,
+        uncertainty_scenes: args.uncertainty_scenes,
+        camera: policy.camera().clone(),
+        conditions: args.conditions.clone(),
+        batch_size: args.batch_size,
+        ..EvalOptions::default()
+    };
+    let report_dir = args
+        .report
+        .clone()
+        .unwrap_or_else(|| default_report_dir(&checkpoint));
+    let json = args
+        .json
+        .clone()
+        .unwrap_or_else(|| report_dir.join("eval.json"));
+    eprintln!(
+        "evaluating {} on {} × {} episodes (seed {}), uncertainty {} passes",
+        checkpoint.display(),
+        opts.conditions.len(),
+        opts.episodes,
+        opts.seed,
+        opts.mc_samples
+    );
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(0);
+        b.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} {msg} {per_sec} eta {eta}",
+            )?
+            .progress_chars("=> "),
+        );
+        b
+    };
+    let report = evaluate(&policy, &opts, &bar)
+        .with_context(|| format!("evaluating {}", checkpoint.display()))?;
+    bar.finish_and_clear();
+    if let Some(parent) = json.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    let text = serde_json::to_string_pretty(&report)?;
+    std::fs::write(&json, text).with_context(|| format!("cannot write {}", json.display()))?;
+    let files = write_report(&report, &report_dir)
+        .with_context(|| format!("cannot write the report into {}", report_dir.display()))?;
+    print_table(&report);
+    println!("json:   {}", json.display());
+    println!("report: {}", files.markdown.display());
+    Ok(Written {
+        json,
+        markdown: files.markdown,
+    })
+}
 
 /// Runs `eval`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("eval is not implemented yet")
+pub fn run(args: Args) -> Result<()> {
+    eval_checkpoint(&args).map(|_| ())
 }

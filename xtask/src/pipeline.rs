@@ -1,10 +1,149 @@
-//! `cargo xtask pipeline` (filled by the evaluation work).
+//! `cargo xtask pipeline`: gen-data → train → eval → report, by calling the other
+//! subcommands with the arguments a user would type.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Parser;
+
+use crate::eval::{eval_checkpoint, workspace_root};
+use crate::{eval, gen_data, train};
+
+const AFTER_HELP: &str = "\
+Steps (each resumable: rerunning skips complete dataset shards; training continues with
+--resume when the run directory already holds a checkpoint):
+  1. gen-data --preset P --out data/P            (seed 0)
+  2. train    --preset P --data data/P --out runs/P
+  3. eval     --checkpoint runs/P/best (or runs/P) --episodes E --mc-samples K
+              --report runs/P/eval --json runs/P/eval/eval.json
+Evaluation size per preset: tiny 20 episodes × 5 passes, quick 200 × 20, paper 500 × 30.
+
+Examples:
+  cargo xtask pipeline --preset tiny
+  cargo xtask pipeline --preset quick --episodes 500";
 
 /// Arguments of `pipeline`.
-#[derive(clap::Args)]
-pub struct Args {}
+#[derive(clap::Args, Clone, Debug)]
+#[command(after_long_help = AFTER_HELP)]
+pub struct Args {
+    /// Dataset, training and evaluation preset.
+    #[arg(long, default_value = "quick", value_parser = ["tiny", "quick", "paper"])]
+    pub preset: String,
+    /// Evaluation episodes per condition (default: the preset's).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Stochastic passes of the uncertainty test (default: the preset's).
+    #[arg(long)]
+    pub mc_samples: Option<usize>,
+    /// Override train.epochs.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Evaluation episodes and MC passes of a preset.
+fn eval_size(preset: &str) -> (usize, usize) {
+    match preset {
+        "tiny" => (20, 5),
+        "paper" => (500, 30),
+        _ => (200, 20),
+    }
+}
+
+/// Parses `argv` (without the program name) as the arguments of a subcommand, exactly as
+/// the command line would.
+fn parse<A: clap::Args>(name: &str, argv: &[String]) -> Result<A> {
+    #[derive(Parser)]
+    struct Wrap<A: clap::Args> {
+        #[command(flatten)]
+        args: A,
+    }
+    let all = std::iter::once(name.to_string()).chain(argv.iter().cloned());
+    Ok(Wrap::<A>::try_parse_from(all)
+        .with_context(|| format!("pipeline: building `{name} {}`", argv.join(" ")))?
+        .args)
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
 
 /// Runs `pipeline`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("pipeline is not implemented yet")
+pub fn run(args: Args) -> Result<()> {
+    let root = workspace_root();
+    let p = args.preset.as_str();
+    let data = root.join("data").join(p);
+    let run_dir = root.join("runs").join(p);
+    let quiet: Vec<String> = if args.quiet {
+        vec!["--quiet".into()]
+    } else {
+        Vec::new()
+    };
+    let threads: Vec<String> = match args.threads {
+        Some(n) => vec!["--threads".into(), n.to_string()],
+        None => Vec::new(),
+    };
+
+    // 1. Data.
+    let mut argv: Vec<String> = vec!["--preset".into(), p.into(), "--out".into(), s(&data)];
+    argv.extend(quiet.iter().cloned());
+    eprintln!("== pipeline 1/3: gen-data {}", argv.join(" "));
+    gen_data::run(parse::<gen_data::Args>("gen-data", &argv)?).context("pipeline: gen-data")?;
+
+    // 2. Training (resumes a run directory that already holds a checkpoint).
+    let mut argv: Vec<String> = vec![
+        "--preset".into(),
+        p.into(),
+        "--data".into(),
+        s(&data),
+        "--out".into(),
+        s(&run_dir),
+    ];
+    if run_dir.join("state.json").is_file() {
+        argv.push("--resume".into());
+    }
+    if let Some(e) = args.epochs {
+        argv.extend(["--epochs".into(), e.to_string()]);
+    }
+    argv.extend(threads.iter().cloned());
+    argv.extend(quiet.iter().cloned());
+    eprintln!("== pipeline 2/3: train {}", argv.join(" "));
+    let trained = train::run_train(parse::<train::Args>("train", &argv)?)
+        .context("pipeline: train")?;
+
+    // 3. Evaluation and report.
+    let checkpoint: PathBuf = if trained.join("best/model.safetensors").is_file() {
+        trained.join("best")
+    } else {
+        trained.clone()
+    };
+    let (episodes, mc) = eval_size(p);
+    let report = trained.join("eval");
+    let mut argv: Vec<String> = vec![
+        "--checkpoint".into(),
+        s(&checkpoint),
+        "--episodes".into(),
+        args.episodes.unwrap_or(episodes).to_string(),
+        "--mc-samples".into(),
+        args.mc_samples.unwrap_or(mc).to_string(),
+        "--report".into(),
+        s(&report),
+        "--json".into(),
+        s(&report.join("eval.json")),
+    ];
+    argv.extend(threads.iter().cloned());
+    argv.extend(quiet.iter().cloned());
+    eprintln!("== pipeline 3/3: eval {}", argv.join(" "));
+    let written = eval_checkpoint(&parse::<eval::Args>("eval", &argv)?).context("pipeline: eval")?;
+    println!(
+        "pipeline done: report {} (JSON {})",
+        written.markdown.display(),
+        written.json.display()
+    );
+    Ok(())
 }

@@ -26,6 +26,15 @@ const TARGET_RGB: [u8; 3] = [20, 200, 20];
 const LANDING_RGB: [u8; 3] = [0, 0, 0];
 /// Colour of the cube in animations.
 const CUBE_RGB: [u8; 3] = [230, 120, 20];
+/// Line colours of the six joints in trajectory plots.
+const JOINT_RGB: [(u8, u8, u8); 6] = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (23, 190, 207),
+];
 
 /// What to mark on a scene image.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -95,7 +104,10 @@ pub(crate) fn label_bowls(
         .color(&BLACK)
         .pos(Pos::new(HPos::Center, VPos::Center));
     for (i, b) in scene.bowls.iter().enumerate() {
-        let Some((u, v)) = project(camera, [b.x, b.y, b.height()]) else {
+        // At the rim towards the image's top left (image up = +x, right = −y for the
+        // default camera), so the label does not hide a landing mark at the centre.
+        let r = b.edge() / 2.0 * 0.72;
+        let Some((u, v)) = project(camera, [b.x + r, b.y + r, b.height()]) else {
             continue;
         };
         let (x, y) = (origin.0 + u as i32, origin.1 + v as i32);
@@ -124,7 +136,13 @@ pub fn scene_figure(
     let (w, h) = (img.width(), img.height());
     let line = 18;
     let total_h = h + 8 + line * caption.len() as u32;
-    render_png(path, (w.max(200), total_h), |root| {
+    // ~7.5 px per character at 14 px.
+    let text_w = caption
+        .iter()
+        .map(|c| c.chars().count() as u32 * 15 / 2 + 12)
+        .max()
+        .unwrap_or(0);
+    render_png(path, (w.max(200).max(text_w.min(2000)), total_h), |root| {
         blit(&root, &img, (0, 0))?;
         label_bowls(&root, scene, camera, (0, 0), (w / 28).clamp(10, 20))?;
         let style = TextStyle::from(("sans-serif", 14).into_font()).color(&BLACK);
@@ -186,7 +204,8 @@ pub fn trajectory_figure(
             .draw()
             .map_err(err)?;
         for j in 0..6 {
-            let color = Palette99::pick(j).to_rgba();
+            let (r, g, b) = JOINT_RGB[j];
+            let color = RGBColor(r, g, b);
             chart
                 .draw_series(LineSeries::new(
                     trajectory
@@ -258,10 +277,10 @@ pub fn gif_camera(size: u32) -> CameraConfig {
     CameraConfig {
         width: size,
         height: size,
-        eye: [1.55, -1.05, 1.05],
-        look_at: [0.35, 0.0, 0.18],
+        eye: [1.45, -1.0, 0.95],
+        look_at: [0.32, 0.0, 0.2],
         up: [0.0, 0.0, 1.0],
-        fov_y_deg: 42.0,
+        fov_y_deg: 33.0,
         ..CameraConfig::default()
     }
 }
