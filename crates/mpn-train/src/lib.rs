@@ -8,6 +8,7 @@ pub mod atomic;
 pub mod checkpoint;
 pub mod data;
 pub mod dataset;
+pub mod eval;
 mod error;
 pub mod instruct;
 pub mod model;
