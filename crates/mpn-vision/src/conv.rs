@@ -25,7 +25,9 @@
 //! them). The gradients themselves are not differentiable again (first order only).
 //!
 //! [`conv2d_fused`] (one input, bias, optional ReLU) and [`conv2d`] (candle's signature) are
-//! the one-input cases. [`Im2Col`] and [`Col2Im`] are also exposed as differentiable custom
+//! the one-input cases. [`residual_block`] runs a whole residual block — conv1 + ReLU, then
+//! conv2 + 1×1 shortcut + biases + ReLU as one stacked matmul — per chunk in one op, keeping
+//! `h` for its backward pass. [`Im2Col`] and [`Col2Im`] are also exposed as differentiable custom
 //! ops on the whole batch (each the other's backward pass). Only the CPU device with f32 or
 //! f64 runs the custom ops; other devices and dtypes fall back to candle's `conv2d`.
 
@@ -724,8 +726,8 @@ impl CustomOp3 for SumConvOp {
 /// Differentiable in every `x_i`, `w_i` and `bias` (first order: the gradients themselves are
 /// not differentiable again).
 ///
-/// The residual block of [`crate::ResidualEncoder`] uses it for
-/// `relu(conv3×3(h) + conv1×1,stride 2(x) + b)`.
+/// For example the second half of a residual block, `relu(conv3×3(h) + conv1×1,stride 2(x) + b)`
+/// (what [`residual_block`] fuses further).
 ///
 /// On the CPU with f32/f64 this is the chunked im2col + matmul op of the module docs; on other
 /// devices or dtypes it is the sum of candle `conv2d`s followed by the bias and the ReLU.
@@ -842,6 +844,404 @@ pub fn conv2d_fused(
         padding: opt.padding,
     };
     conv2d_sum(&[input], bias, opt.relu)
+}
+
+/// The whole residual block as one custom op on `(x, [W1 | b1] ⧺ [W2 | Ws | b2 + bs])`; see
+/// [`residual_block`].
+#[derive(Debug)]
+struct BlockOp {
+    /// conv1 on `x`: 3×3, stride 2, padding 1.
+    g1: Im2ColGeometry,
+    /// conv2 on `h`: 3×3, stride 1, padding 1.
+    g2: Im2ColGeometry,
+    /// shortcut on `x`: 1×1, stride 2, no padding.
+    gs: Im2ColGeometry,
+    c: usize,
+    /// `h = relu(conv1(x) + b1)` of the forward pass, `(B, C, H', W')`, for the backward pass.
+    h: std::sync::Mutex<Option<Tensor>>,
+}
+
+/// `(C, bc·N)` matmul result → `(bc, C, N)` images with a ReLU, into `dst`.
+fn relu_to_images<T: Float>(y: &[T], c: usize, bc: usize, n: usize, dst: &mut [T]) {
+    let zero = T::default();
+    for (blk, d) in dst.chunks_exact_mut(n).enumerate() {
+        let (bi, co) = (blk / c, blk % c);
+        let src = &y[(co * bc + bi) * n..][..n];
+        for (d, v) in d.iter_mut().zip(src) {
+            *d = if *v > zero { *v } else { zero };
+        }
+    }
+}
+
+/// `(bc, C, N)` gradient images masked by `m > 0` → the `(C, bc·N)` matrix.
+fn masked_matrix<T: Float>(g: &[T], m: &[T], c: usize, bc: usize, n: usize) -> Vec<T> {
+    let zero = T::default();
+    let mut d = Vec::with_capacity(c * bc * n);
+    for co in 0..c {
+        for bi in 0..bc {
+            let off = (bi * c + co) * n;
+            let (g, m) = (&g[off..off + n], &m[off..off + n]);
+            d.extend(
+                g.iter()
+                    .zip(m)
+                    .map(|(g, m)| if *m > zero { *g } else { zero }),
+            );
+        }
+    }
+    d
+}
+
+/// Sums per-chunk `(K, C)` gradient parts and returns the transposed `(C, K)` sum.
+fn sum_transposed(parts: impl Iterator<Item = Tensor>) -> candle_core::Result<Option<Tensor>> {
+    let mut acc: Option<Tensor> = None;
+    for p in parts {
+        acc = Some(match acc {
+            None => p,
+            Some(a) => (a + p)?,
+        });
+    }
+    acc.map(|a| a.t()?.contiguous()).transpose()
+}
+
+impl BlockOp {
+    fn n(&self) -> usize {
+        self.g1.out_h() * self.g1.out_w()
+    }
+
+    /// Rows of conv1's stacked columns `[im2col(x); 1]`.
+    fn k1(&self) -> usize {
+        self.g1.rows() + 1
+    }
+
+    /// Rows of the second matmul's stacked columns `[im2col(h); im2col₁ₓ₁(x); 1]`.
+    fn k2(&self) -> usize {
+        self.g2.rows() + self.gs.rows() + 1
+    }
+
+    fn chunk(&self, b: usize, elem: usize) -> usize {
+        let per_image = (self.k1().max(self.k2()) * self.n() * elem).max(1);
+        let by_cache = (CHUNK_BYTES / per_image).max(1);
+        by_cache.min(b.div_ceil(2 * rayon::current_num_threads()).max(1))
+    }
+
+    fn cols1<T: Float>(&self, x: &[T], bc: usize) -> Vec<T> {
+        let bn = bc * self.n();
+        let mut cols = vec![T::default(); self.k1() * bn];
+        let (a, ones) = cols.split_at_mut(self.g1.rows() * bn);
+        im2col_into(a, x, bc, &self.g1);
+        ones.fill(T::one());
+        cols
+    }
+
+    fn cols2<T: Float>(&self, h: &[T], x: &[T], bc: usize) -> Vec<T> {
+        let bn = bc * self.n();
+        let mut cols = vec![T::default(); self.k2() * bn];
+        let (a, rest) = cols.split_at_mut(self.g2.rows() * bn);
+        im2col_into(a, h, bc, &self.g2);
+        let (s, ones) = rest.split_at_mut(self.gs.rows() * bn);
+        im2col_into(s, x, bc, &self.gs);
+        ones.fill(T::one());
+        cols
+    }
+
+    fn fwd<T: Float>(&self, x: &[T], b: usize, w: &[T]) -> candle_core::Result<Vec<T>> {
+        let (c, n, k1, k2) = (self.c, self.n(), self.k1(), self.k2());
+        let img = self.g1.channels * self.g1.height * self.g1.width;
+        let zero = T::default();
+        let mut out = vec![zero; b * c * n];
+        let mut h = vec![zero; b * c * n];
+        let dev = candle_core::Device::Cpu;
+        if !out.is_empty() {
+            let chunk = self.chunk(b, std::mem::size_of::<T>());
+            let w1 = Tensor::from_slice(&w[..c * k1], (c, k1), &dev)?;
+            let w2 = Tensor::from_slice(&w[c * k1..], (c, k2), &dev)?;
+            out.par_chunks_mut(chunk * c * n)
+                .zip(h.par_chunks_mut(chunk * c * n))
+                .enumerate()
+                .try_for_each(|(ci, (out_c, h_c))| -> candle_core::Result<()> {
+                    let (b0, bc) = (ci * chunk, out_c.len() / (c * n));
+                    let x_c = &x[b0 * img..(b0 + bc) * img];
+                    let cols1 = Tensor::from_vec(self.cols1(x_c, bc), (k1, bc * n), &dev)?;
+                    let hp = w1.matmul(&cols1)?; // (C, bc·N)
+                    with_slice::<T, _>(&hp, |hp| relu_to_images(hp, c, bc, n, h_c))?;
+                    let cols2 = Tensor::from_vec(self.cols2(h_c, x_c, bc), (k2, bc * n), &dev)?;
+                    let y = w2.matmul(&cols2)?; // (C, bc·N)
+                    with_slice::<T, _>(&y, |y| relu_to_images(y, c, bc, n, out_c))
+                })?;
+        }
+        let h = Tensor::from_vec(h, (b, c, self.g1.out_h(), self.g1.out_w()), &dev)?;
+        if let Ok(mut slot) = self.h.lock() {
+            *slot = Some(h);
+        }
+        Ok(out)
+    }
+
+    /// `dx` (empty unless wanted) and the flat weight gradient (if wanted).
+    #[allow(clippy::too_many_arguments)]
+    fn bwd_cpu<T: Float>(
+        &self,
+        x: &Tensor,
+        h: &Tensor,
+        w: &Tensor,
+        res: &Tensor,
+        dy: &Tensor,
+        want_x: bool,
+        want_w: bool,
+    ) -> candle_core::Result<(Vec<T>, Option<Tensor>)> {
+        let (c, n, k1, k2) = (self.c, self.n(), self.k1(), self.k2());
+        let (r1, r2, rs) = (self.g1.rows(), self.g2.rows(), self.gs.rows());
+        let img = self.g1.channels * self.g1.height * self.g1.width;
+        let b = x.dim(0)?;
+        let chunk = self.chunk(b, std::mem::size_of::<T>());
+        let n_chunks = b.div_ceil(chunk);
+        let dev = candle_core::Device::Cpu;
+        let w = w.detach();
+        let w1 = w.narrow(0, 0, c * k1)?.reshape((c, k1))?;
+        let w2 = w.narrow(0, c * k1, c * k2)?.reshape((c, k2))?;
+        // Transposed weights without the bias column, for the input gradients.
+        let w1t = w1.narrow(1, 0, r1)?.t()?.contiguous()?; // (K1, C)
+        let w2t = w2.narrow(1, 0, r2 + rs)?.t()?.contiguous()?; // (K2 + Ks, C)
+        let mut dx = vec![T::default(); if want_x { b * img } else { 0 }];
+        let mut dx_chunks: Vec<Option<&mut [T]>> = if want_x {
+            dx.chunks_mut(chunk * img).map(Some).collect()
+        } else {
+            (0..n_chunks).map(|_| None).collect()
+        };
+        let ts: Vec<Tensor> = [x, h, res, dy]
+            .iter()
+            .map(|t| t.detach().contiguous())
+            .collect::<candle_core::Result<_>>()?;
+        let guards: Vec<_> = ts.iter().map(Tensor::storage_and_layout).collect();
+        let sl = slices_of::<T>(&guards)?;
+        let (x, h, res, dy) = (sl[0], sl[1], sl[2], sl[3]);
+        let per = c * n;
+        let parts = dx_chunks
+            .par_iter_mut()
+            .enumerate()
+            .map(
+                |(ci, dx_c)| -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+                    let (b0, bc) = (ci * chunk, chunk.min(b - ci * chunk));
+                    let x_c = &x[b0 * img..(b0 + bc) * img];
+                    let h_c = &h[b0 * per..(b0 + bc) * per];
+                    let (res_c, dy_c) = (
+                        &res[b0 * per..(b0 + bc) * per],
+                        &dy[b0 * per..(b0 + bc) * per],
+                    );
+                    // Second matmul: y = relu(W2 @ [cols(h); cols(x); 1]).
+                    let d2 = masked_matrix(dy_c, res_c, c, bc, n);
+                    let d2 = Tensor::from_vec(d2, (c, bc * n), &dev)?;
+                    let dw2t = if want_w {
+                        let cols2 = Tensor::from_vec(self.cols2(h_c, x_c, bc), (k2, bc * n), &dev)?;
+                        Some(cols2.matmul(&d2.t()?)?) // (K2, C)
+                    } else {
+                        None
+                    };
+                    let dcols2 = w2t.matmul(&d2)?; // (K2 + Ks, bc·N)
+                    let mut dh = vec![T::default(); bc * per];
+                    with_slice::<T, _>(&dcols2, |dc| {
+                        col2im(&dc[..r2 * bc * n], bc, &self.g2, &mut dh, false);
+                        if let Some(dx_c) = dx_c.as_deref_mut() {
+                            col2im(&dc[r2 * bc * n..], bc, &self.gs, dx_c, false);
+                        }
+                    })?;
+                    // First matmul: h = relu(W1 @ [cols(x); 1]).
+                    let d1 =
+                        Tensor::from_vec(masked_matrix(&dh, h_c, c, bc, n), (c, bc * n), &dev)?;
+                    let dw1t = if want_w {
+                        let cols1 = Tensor::from_vec(self.cols1(x_c, bc), (k1, bc * n), &dev)?;
+                        Some(cols1.matmul(&d1.t()?)?) // (K1, C)
+                    } else {
+                        None
+                    };
+                    if let Some(dx_c) = dx_c.as_deref_mut() {
+                        let dcols1 = w1t.matmul(&d1)?; // (K1 − 1, bc·N)
+                        with_slice::<T, _>(&dcols1, |dc| col2im(dc, bc, &self.g1, dx_c, false))?;
+                    }
+                    Ok((dw1t, dw2t))
+                },
+            )
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        drop(dx_chunks);
+        let dw = if want_w {
+            let (p1, p2): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+            let d1 = sum_transposed(p1.into_iter().flatten())?;
+            let d2 = sum_transposed(p2.into_iter().flatten())?;
+            match (d1, d2) {
+                (Some(d1), Some(d2)) => {
+                    Some(Tensor::cat(&[d1.flatten_all()?, d2.flatten_all()?], 0)?)
+                }
+                _ => None,
+            }
+        } else {
+            None
+        };
+        Ok((dx, dw))
+    }
+}
+
+impl CustomOp2 for BlockOp {
+    fn name(&self) -> &'static str {
+        "mpn-residual-block"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let b = self.g1.batch(l1.shape())?;
+        let shape = Shape::from((b, self.c, self.g1.out_h(), self.g1.out_w()));
+        let name = "mpn-residual-block";
+        let out = match (s1, s2) {
+            (CpuStorage::F32(_), CpuStorage::F32(_)) => CpuStorage::F32(self.fwd(
+                contiguous::<f32>(s1, l1, name)?,
+                b,
+                contiguous::<f32>(s2, l2, name)?,
+            )?),
+            (CpuStorage::F64(_), CpuStorage::F64(_)) => CpuStorage::F64(self.fwd(
+                contiguous::<f64>(s1, l1, name)?,
+                b,
+                contiguous::<f64>(s2, l2, name)?,
+            )?),
+            _ => candle_core::bail!("{name}: unsupported dtypes"),
+        };
+        Ok((out, shape))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let (want_x, want_w) = (x.track_op(), w.track_op());
+        if !want_x && !want_w {
+            return Ok((None, None));
+        }
+        // Kept (not taken) so that a second backward pass over the same graph works too.
+        let h = self.h.lock().ok().and_then(|h| h.clone()).ok_or_else(|| {
+            candle_core::Error::Msg("mpn-residual-block: no forward state".into())
+        })?;
+        let dev = candle_core::Device::Cpu;
+        macro_rules! run {
+            ($t:ty) => {{
+                let (dx, dw) = self.bwd_cpu::<$t>(x, &h, w, res, dy, want_x, want_w)?;
+                let dx = if want_x {
+                    Some(Tensor::from_vec(dx, x.shape(), &dev)?)
+                } else {
+                    None
+                };
+                Ok((dx, dw))
+            }};
+        }
+        match dy.dtype() {
+            DType::F32 => run!(f32),
+            DType::F64 => run!(f64),
+            dt => candle_core::bail!("mpn-residual-block: unsupported dtype {dt:?}"),
+        }
+    }
+}
+
+/// The weights of one residual block (candle conv layout).
+#[derive(Debug, Clone, Copy)]
+pub struct BlockWeights<'a> {
+    /// conv1 (3×3, stride 2, padding 1): `(C, C_in, 3, 3)`.
+    pub w1: &'a Tensor,
+    /// conv1 bias `(C,)`.
+    pub b1: &'a Tensor,
+    /// conv2 (3×3, stride 1, padding 1): `(C, C, 3, 3)`.
+    pub w2: &'a Tensor,
+    /// conv2 bias `(C,)`.
+    pub b2: &'a Tensor,
+    /// shortcut (1×1, stride 2): `(C, C_in, 1, 1)`.
+    pub ws: &'a Tensor,
+    /// shortcut bias `(C,)`.
+    pub bs: &'a Tensor,
+}
+
+/// The residual block `relu(conv2(h) + b2 + shortcut(x) + bs)` with
+/// `h = relu(conv1(x) + b1)`: `x` `(B, C_in, H, W)` → `(B, C, ⌈H/2⌉, ⌈W/2⌉)`.
+///
+/// On the CPU with f32/f64 this is one custom op: per chunk of images, conv1's matmul, the
+/// ReLU, and one matmul for conv2 + shortcut + biases, with `h` kept for the backward pass
+/// (which runs the same chunks in reverse). `x` gets one gradient, `h` never enters candle's
+/// graph. Elsewhere it is [`conv2d_fused`] followed by [`conv2d_sum`].
+pub fn residual_block(x: &Tensor, wt: BlockWeights<'_>) -> candle_core::Result<Tensor> {
+    let (_, c_in, h, w) = x.dims4()?;
+    let c = wt.w1.dim(0)?;
+    for (name, t, want) in [
+        ("w1", wt.w1, vec![c, c_in, 3, 3]),
+        ("w2", wt.w2, vec![c, c, 3, 3]),
+        ("ws", wt.ws, vec![c, c_in, 1, 1]),
+        ("b1", wt.b1, vec![c]),
+        ("b2", wt.b2, vec![c]),
+        ("bs", wt.bs, vec![c]),
+    ] {
+        if t.dims() != want.as_slice() {
+            candle_core::bail!(
+                "residual_block: {name} is {:?}, expected {want:?}",
+                t.shape()
+            )
+        }
+    }
+    let geo = |channels, height, width, k, stride, padding| Im2ColGeometry {
+        channels,
+        height,
+        width,
+        kernel_h: k,
+        kernel_w: k,
+        stride,
+        padding,
+    };
+    let g1 = geo(c_in, h, w, 3, 2, 1);
+    g1.check()?;
+    let (oh, ow) = (g1.out_h(), g1.out_w());
+    let g2 = geo(c, oh, ow, 3, 1, 1);
+    let gs = geo(c_in, h, w, 1, 2, 0);
+    if !x.device().is_cpu() || !matches!(x.dtype(), DType::F32 | DType::F64) {
+        let o = ConvOptions {
+            stride: 2,
+            padding: 1,
+            relu: true,
+        };
+        let hh = conv2d_fused(x, wt.w1, Some(wt.b1), o)?;
+        let inputs = [
+            ConvInput {
+                x: &hh,
+                w: wt.w2,
+                stride: 1,
+                padding: 1,
+            },
+            ConvInput {
+                x,
+                w: wt.ws,
+                stride: 2,
+                padding: 0,
+            },
+        ];
+        return conv2d_sum(&inputs, Some(&(wt.b2 + wt.bs)?), true);
+    }
+    let w1 = Tensor::cat(&[wt.w1.reshape((c, g1.rows()))?, wt.b1.reshape((c, 1))?], 1)?;
+    let w2 = Tensor::cat(
+        &[
+            wt.w2.reshape((c, g2.rows()))?,
+            wt.ws.reshape((c, gs.rows()))?,
+            (wt.b2 + wt.bs)?.reshape((c, 1))?,
+        ],
+        1,
+    )?;
+    let flat = Tensor::cat(&[w1.flatten_all()?, w2.flatten_all()?], 0)?;
+    let op = BlockOp {
+        g1,
+        g2,
+        gs,
+        c,
+        h: std::sync::Mutex::new(None),
+    };
+    x.contiguous()?.apply_op2(&flat, op)
 }
 
 /// Concatenation of two `(B, C_i, H, W)` tensors along the channel axis, as a custom op whose

@@ -1,6 +1,8 @@
 //! The sentence-conditioned residual image encoder.
 
-use crate::conv::{cat_channels, conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
+use crate::conv::{
+    cat_channels, conv2d_fused, residual_block, BlockWeights, ConvInput, ConvOptions,
+};
 use crate::{Error, Result};
 use candle_core::{Module, ModuleT, Tensor};
 use candle_nn::{Dropout, Linear, VarBuilder};
@@ -241,7 +243,7 @@ impl FastConv2d {
         &self.bias
     }
 
-    /// This layer applied to `x`, as one input of [`conv2d_sum`] (without its bias).
+    /// This layer applied to `x`, as one input of [`crate::conv::conv2d_sum`] (without its bias).
     pub fn input<'a>(&'a self, x: &'a Tensor) -> ConvInput<'a> {
         ConvInput {
             x,
@@ -270,13 +272,17 @@ impl ResidualBlock {
         })
     }
 
-    /// `x`: `(B, C_in, h, w)` → `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`.
+    /// `x`: `(B, C_in, h, w)` → `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`, as one fused op.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let h = self.conv1.forward(x, true)?;
-        // conv2(h) + shortcut(x) + both biases, then the ReLU: one fused op, one matmul.
-        let bias = (self.conv2.bias() + self.shortcut.bias())?;
-        let inputs = [self.conv2.input(&h), self.shortcut.input(x)];
-        Ok(conv2d_sum(&inputs, Some(&bias), true)?)
+        let wt = BlockWeights {
+            w1: self.conv1.weight(),
+            b1: self.conv1.bias(),
+            w2: self.conv2.weight(),
+            b2: self.conv2.bias(),
+            ws: self.shortcut.weight(),
+            bs: self.shortcut.bias(),
+        };
+        Ok(residual_block(x, wt)?)
     }
 }
 

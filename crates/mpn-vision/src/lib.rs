@@ -32,9 +32,10 @@
 //!
 //! candle 0.11's CPU `conv2d` runs far below its matmul (and its backward pass even more).
 //! [`conv`] implements the convolution as im2col + one matmul in candle custom ops, chunked
-//! over the batch so the column matrix stays in cache, with bias, ReLU and (for the residual
-//! block) a second convolution and the residual sum fused into the same matmul
-//! ([`conv::conv2d_sum`]). Values and gradients (input, weight, bias) are tested against
+//! over the batch so the column matrix stays in cache, with bias and ReLU fused
+//! ([`conv::conv2d_fused`]), a second convolution and a residual sum fused into the same matmul
+//! ([`conv::conv2d_sum`]), and a whole residual block as one op ([`conv::residual_block`]:
+//! the encoder uses it, so `h` never enters candle's autograd graph and `x` gets one gradient). Values and gradients (input, weight, bias) are tested against
 //! candle's `conv2d` and an independent reference; `benches/conv.rs` compares the speeds.
 //!
 //! Performance note for binaries: candle 0.11 asks for its thread count on every matmul and,

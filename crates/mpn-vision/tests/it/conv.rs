@@ -367,3 +367,85 @@ fn cat_channels_matches_candle_cat() -> candle_core::Result<()> {
     assert!(ga.get(&img).is_none(), "no gradient for the constant image");
     Ok(())
 }
+
+#[test]
+fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
+    use mpn_vision::conv::{conv2d_sum, residual_block, BlockWeights, ConvInput};
+    let dev = Device::Cpu;
+    for (b, c_in, c, h, w) in [(5, 4, 6, 9, 8), (9, 3, 16, 16, 16), (1, 2, 3, 1, 2)] {
+        let x = Var::randn(0f64, 1., (b, c_in, h, w), &dev)?;
+        let w1 = Var::randn(0f64, 0.5, (c, c_in, 3, 3), &dev)?;
+        let b1 = Var::randn(0f64, 0.5, c, &dev)?;
+        let w2 = Var::randn(0f64, 0.5, (c, c, 3, 3), &dev)?;
+        let b2 = Var::randn(0f64, 0.5, c, &dev)?;
+        let ws = Var::randn(0f64, 0.5, (c, c_in, 1, 1), &dev)?;
+        let bs = Var::randn(0f64, 0.5, c, &dev)?;
+        let wt = BlockWeights {
+            w1: &w1,
+            b1: &b1,
+            w2: &w2,
+            b2: &b2,
+            ws: &ws,
+            bs: &bs,
+        };
+        let ours = residual_block(&x, wt)?;
+        // Reference: candle's own conv2d, bias, ReLU and sum.
+        let hh = x
+            .conv2d(&w1, 1, 2, 1, 1)?
+            .broadcast_add(&b1.reshape((1, c, 1, 1))?)?
+            .relu()?;
+        let reference = (hh.conv2d(&w2, 1, 1, 1, 1)? + x.conv2d(&ws, 0, 2, 1, 1)?)?
+            .broadcast_add(&(b2.as_tensor() + bs.as_tensor())?.reshape((1, c, 1, 1))?)?
+            .relu()?;
+        assert!(rel_diff(&ours, &reference) < 1e-10);
+        // And the two-op composition used elsewhere.
+        let h2 = conv2d_fused(
+            &x,
+            &w1,
+            Some(&b1),
+            ConvOptions {
+                stride: 2,
+                padding: 1,
+                relu: true,
+            },
+        )?;
+        let inputs = [
+            ConvInput {
+                x: &h2,
+                w: &w2,
+                stride: 1,
+                padding: 1,
+            },
+            ConvInput {
+                x: &x,
+                w: &ws,
+                stride: 2,
+                padding: 0,
+            },
+        ];
+        let composed = conv2d_sum(&inputs, Some(&(b2.as_tensor() + bs.as_tensor())?), true)?;
+        assert!(rel_diff(&ours, &composed) < 1e-10);
+        let r = Tensor::randn(0f64, 1., ours.dims(), &dev)?;
+        let ga = (&ours * &r)?.sum_all()?.backward()?;
+        let gb = (&composed * &r)?.sum_all()?.backward()?;
+        for (name, v) in [
+            ("x", &x),
+            ("w1", &w1),
+            ("b1", &b1),
+            ("w2", &w2),
+            ("b2", &b2),
+            ("ws", &ws),
+            ("bs", &bs),
+        ] {
+            let d = rel_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
+            assert!(
+                d < 1e-10,
+                "grad of {name} differs by {d:e} ({b}, {c_in}, {c}, {h}, {w})"
+            );
+        }
+        // A second backward pass over the same graph gives the same gradients.
+        let again = (&ours * &r)?.sum_all()?.backward()?;
+        assert!(rel_diff(again.get(&w1).unwrap(), ga.get(&w1).unwrap()) < 1e-12);
+    }
+    Ok(())
+}
