@@ -71,7 +71,9 @@ pub struct Args {
 }
 
 fn parse_condition(s: &str) -> std::result::Result<EvalCondition, String> {
-    s.trim().parse().map_err(|e: mpn_train::TrainError| e.to_string())
+    s.trim()
+        .parse()
+        .map_err(|e: mpn_train::TrainError| e.to_string())
 }
 
 /// The workspace root (default checkpoint and run paths are relative to it).
@@ -85,7 +87,9 @@ pub(crate) fn set_threads(threads: Option<usize>) -> Result<()> {
     if let Some(n) = threads {
         anyhow::ensure!(n > 0, "--threads must be at least 1");
         std::env::set_var("RAYON_NUM_THREADS", n.to_string());
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
     }
     Ok(())
 }

@@ -113,8 +113,8 @@ pub fn run(args: Args) -> Result<()> {
     argv.extend(threads.iter().cloned());
     argv.extend(quiet.iter().cloned());
     eprintln!("== pipeline 2/3: train {}", argv.join(" "));
-    let trained = train::run_train(parse::<train::Args>("train", &argv)?)
-        .context("pipeline: train")?;
+    let trained =
+        train::run_train(parse::<train::Args>("train", &argv)?).context("pipeline: train")?;
 
     // 3. Evaluation and report.
     let checkpoint: PathBuf = if trained.join("best/model.safetensors").is_file() {
@@ -139,11 +139,69 @@ pub fn run(args: Args) -> Result<()> {
     argv.extend(threads.iter().cloned());
     argv.extend(quiet.iter().cloned());
     eprintln!("== pipeline 3/3: eval {}", argv.join(" "));
-    let written = eval_checkpoint(&parse::<eval::Args>("eval", &argv)?).context("pipeline: eval")?;
+    let written =
+        eval_checkpoint(&parse::<eval::Args>("eval", &argv)?).context("pipeline: eval")?;
     println!(
         "pipeline done: report {} (JSON {})",
         written.markdown.display(),
         written.json.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The command lines the pipeline builds must parse with each subcommand's own
+    /// arguments (catches drift when a subcommand renames a flag).
+    #[test]
+    fn step_arguments_parse() {
+        let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        parse::<gen_data::Args>(
+            "gen-data",
+            &v(&["--preset", "tiny", "--out", "d", "--quiet"]),
+        )
+        .unwrap();
+        let t = parse::<train::Args>(
+            "train",
+            &v(&[
+                "--preset",
+                "tiny",
+                "--data",
+                "d",
+                "--out",
+                "r",
+                "--resume",
+                "--epochs",
+                "2",
+                "--threads",
+                "1",
+                "--quiet",
+            ]),
+        )
+        .unwrap();
+        assert_eq!(t.data.as_deref(), Some(Path::new("d")));
+        let e = parse::<eval::Args>(
+            "eval",
+            &v(&[
+                "--checkpoint",
+                "r/best",
+                "--episodes",
+                "20",
+                "--mc-samples",
+                "5",
+                "--report",
+                "r/eval",
+                "--json",
+                "r/eval/eval.json",
+                "--threads",
+                "1",
+                "--quiet",
+            ]),
+        )
+        .unwrap();
+        assert_eq!((e.episodes, e.mc_samples, e.conditions.len()), (20, 5, 5));
+        assert!(parse::<eval::Args>("eval", &v(&["--conditions", "colour"])).is_err());
+    }
 }

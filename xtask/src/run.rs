@@ -98,7 +98,9 @@ pub fn run(args: Args) -> Result<()> {
         println!("bowls fitting the words: {:?}", out.matching_bowls);
         match (out.landed_in, out.landing_xy) {
             (Some(i), _) => println!("the cube landed in bowl {i}"),
-            (None, Some([x, y])) => println!("the cube rests outside every bowl at ({x:.3}, {y:.3}) m"),
+            (None, Some([x, y])) => {
+                println!("the cube rests outside every bowl at ({x:.3}, {y:.3}) m")
+            }
             (None, None) => println!("the cube did not come to rest"),
         }
         if let Some(ok) = out.success {

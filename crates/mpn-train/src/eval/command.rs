@@ -1,9 +1,7 @@
 //! One typed command in one scene: sentence checks, which bowls the words name, and the
 //! execution behind `cargo xtask run`.
 
-use mpn_sim::{
-    execute, render, BowlKind, CameraConfig, Color, Outcome, Robot, Scene, Shape, Size,
-};
+use mpn_sim::{execute, render, BowlKind, CameraConfig, Color, Outcome, Robot, Scene, Shape, Size};
 use serde::{Deserialize, Serialize};
 
 use crate::instruct::{color_words, shape_words, size_words, NOUNS};

@@ -171,7 +171,10 @@ pub fn trajectory_figure(
     if trajectory.is_empty() || !(dt.is_finite() && dt > 0.0) {
         return Err(TrainError::InvalidArgument {
             what: "trajectory",
-            message: format!("{} samples with dt = {dt}: nothing to plot", trajectory.len()),
+            message: format!(
+                "{} samples with dt = {dt}: nothing to plot",
+                trajectory.len()
+            ),
         });
     }
     let t_end = ((trajectory.len() - 1) as f64 * dt).max(dt);
@@ -314,10 +317,7 @@ fn draw_segment(img: &mut RgbImage, a: (f32, f32), b: (f32, f32), radius: f32, c
 fn draw_arm(img: &mut RgbImage, robot: &Robot, camera: &CameraConfig, q: &[f64; 6], gripper: f64) {
     let frames = robot.frames(q);
     let tcp = robot.fk(q);
-    let mut pts: Vec<[f64; 3]> = frames
-        .iter()
-        .map(|f| f.translation.vector.into())
-        .collect();
+    let mut pts: Vec<[f64; 3]> = frames.iter().map(|f| f.translation.vector.into()).collect();
     pts.push(tcp.translation.vector.into());
     let r = (camera.width as f32 / 110.0).max(1.5);
     for w in pts.windows(2) {
@@ -409,7 +409,9 @@ pub fn rollout_gif(
         let p = robot.fk(&q).translation.vector;
         [p.x, p.y, p.z]
     });
-    let delay_ms = ((end / GIF_FRAMES as f64) * 1000.0).round().clamp(20.0, 1000.0) as u32;
+    let delay_ms = ((end / GIF_FRAMES as f64) * 1000.0)
+        .round()
+        .clamp(20.0, 1000.0) as u32;
     let mut frames = Vec::with_capacity(GIF_FRAMES);
     for k in 0..GIF_FRAMES {
         let t = end * k as f64 / (GIF_FRAMES - 1) as f64;

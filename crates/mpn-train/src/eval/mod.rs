@@ -57,8 +57,8 @@ use crate::stats::{auroc, summarize, wilson95, Summary};
 use crate::{Result, TrainError};
 
 pub use command::{
-    normalize_sentence, parse_target, run_command, CommandOutcome, NamedTarget, SceneInfo,
-    BowlInfo, MAX_SENTENCE_WORDS,
+    normalize_sentence, parse_target, run_command, BowlInfo, CommandOutcome, NamedTarget,
+    SceneInfo, MAX_SENTENCE_WORDS,
 };
 pub use figures::{
     annotated_scene, rollout_gif, scene_figure, trajectory_figure, SceneMarks, GIF_FRAMES,
@@ -286,7 +286,10 @@ pub fn summarize_condition(records: &[EpisodeRecord]) -> ConditionReport {
         landed: errors.len(),
         target_error_cm_success: summarize(&success_errors),
         failures,
-        unknown_word_episodes: records.iter().filter(|r| !r.unknown_words.is_empty()).count(),
+        unknown_word_episodes: records
+            .iter()
+            .filter(|r| !r.unknown_words.is_empty())
+            .count(),
     }
 }
 

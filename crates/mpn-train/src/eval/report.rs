@@ -158,10 +158,7 @@ fn markdown(r: &EvalReport, files: &ReportFiles, panels: &[&EpisodeRecord]) -> S
     if u.scenes == 0 || u.mc_samples == 0 {
         s.push_str("Not run (0 stochastic passes or 0 scenes).\n\n");
     } else {
-        let f = |x: Option<f64>| {
-            x.map(|v| format!("{v:.4}"))
-                .unwrap_or_else(|| "–".into())
-        };
+        let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "–".into());
         let _ = writeln!(
             s,
             "{} scenes, each with a valid command and one naming a bowl kind absent from the \
@@ -377,7 +374,10 @@ fn error_histogram(r: &EvalReport, path: &Path) -> Result<()> {
         for (i, (c, f)) in hists.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             chart
-                .draw_series(LineSeries::new(step_points(f, width), color.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    step_points(f, width),
+                    color.stroke_width(2),
+                ))
                 .map_err(err)?
                 .label(c.name())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
@@ -461,9 +461,10 @@ fn pick_panels(r: &EvalReport) -> Vec<&EpisodeRecord> {
             if out.len() == SCENE_PANELS {
                 return out;
             }
-            let pick = r.episodes.iter().find(|e| {
-                e.condition == *c && (pass == 1 || !e.success) && !out.contains(e)
-            });
+            let pick = r
+                .episodes
+                .iter()
+                .find(|e| e.condition == *c && (pass == 1 || !e.success) && !out.contains(e));
             if let Some(e) = pick {
                 out.push(e);
             }

@@ -64,8 +64,11 @@ impl EvalCondition {
     ];
 
     /// The three feature conditions of the paper's test.
-    pub const FEATURES: [EvalCondition; 3] =
-        [EvalCondition::Color, EvalCondition::Size, EvalCondition::Shape];
+    pub const FEATURES: [EvalCondition; 3] = [
+        EvalCondition::Color,
+        EvalCondition::Size,
+        EvalCondition::Shape,
+    ];
 
     /// The JSON key: `color`, `size`, `shape`, `heldout_words`, `six_bowls`.
     pub fn name(self) -> &'static str {

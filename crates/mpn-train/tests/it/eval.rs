@@ -69,11 +69,14 @@ impl Oracle {
     }
 
     fn trajectory(&self, o: &Observation<'_>) -> Vec<[f32; 7]> {
-        self.table.get(&key(&o.start_joints)).cloned().unwrap_or_else(|| {
-            // Unknown scene: hold still with the cube in hand.
-            let q = o.start_joints.map(|v| v as f32);
-            vec![[q[0], q[1], q[2], q[3], q[4], q[5], 1.0]; 10]
-        })
+        self.table
+            .get(&key(&o.start_joints))
+            .cloned()
+            .unwrap_or_else(|| {
+                // Unknown scene: hold still with the cube in hand.
+                let q = o.start_joints.map(|v| v as f32);
+                vec![[q[0], q[1], q[2], q[3], q[4], q[5], 1.0]; 10]
+            })
     }
 }
 
@@ -175,15 +178,33 @@ fn oracle_succeeds_in_every_condition_and_the_json_has_the_schema() {
     // Round trip through text keeps the condition order (a `Value` map would sort it).
     let text = serde_json::to_string(&report).unwrap();
     let back: EvalReport = serde_json::from_str(&text).unwrap();
-    let order = |r: &EvalReport| r.conditions.0.iter().map(|(c, x)| (*c, x.successes)).collect::<Vec<_>>();
+    let order = |r: &EvalReport| {
+        r.conditions
+            .0
+            .iter()
+            .map(|(c, x)| (*c, x.successes))
+            .collect::<Vec<_>>()
+    };
     assert_eq!(order(&back), order(&report));
-    assert_eq!(order(&back).iter().map(|x| x.0).collect::<Vec<_>>(), EvalCondition::ALL);
+    assert_eq!(
+        order(&back).iter().map(|x| x.0).collect::<Vec<_>>(),
+        EvalCondition::ALL
+    );
     assert_eq!(back.episodes.len(), report.episodes.len());
-    let keys: Vec<&str> = ["\"color\"", "\"size\"", "\"shape\"", "\"heldout_words\"", "\"six_bowls\""]
-        .into_iter()
-        .collect();
+    let keys: Vec<&str> = [
+        "\"color\"",
+        "\"size\"",
+        "\"shape\"",
+        "\"heldout_words\"",
+        "\"six_bowls\"",
+    ]
+    .into_iter()
+    .collect();
     let pos: Vec<usize> = keys.iter().map(|k| text.find(k).unwrap()).collect();
-    assert!(pos.windows(2).all(|w| w[0] < w[1]), "conditions in report order");
+    assert!(
+        pos.windows(2).all(|w| w[0] < w[1]),
+        "conditions in report order"
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let files = write_report(&report, dir.path()).unwrap();
@@ -229,7 +250,10 @@ fn scenarios_follow_their_condition_and_avoid_training_seeds() {
             let s = scenario(c, 11, i, &demo, &robot).unwrap();
             assert!(!train.contains(&s.scene.seed));
             // The scene is reproducible from the recorded seed.
-            assert_eq!(sample_scene(s.scene.seed, &c.scene_spec()).unwrap(), s.scene);
+            assert_eq!(
+                sample_scene(s.scene.seed, &c.scene_spec()).unwrap(),
+                s.scene
+            );
             let kinds = s.scene.kinds();
             match c.feature() {
                 Some(f) => {
@@ -246,7 +270,12 @@ fn scenarios_follow_their_condition_and_avoid_training_seeds() {
             }
             let uses_held_out = TEMPLATES[s.instruction.template].held_out
                 || s.instruction.text.split(' ').any(|w| held.contains(w));
-            assert_eq!(uses_held_out, c == EvalCondition::HeldOutWords, "{c}: {}", s.instruction.text);
+            assert_eq!(
+                uses_held_out,
+                c == EvalCondition::HeldOutWords,
+                "{c}: {}",
+                s.instruction.text
+            );
         }
     }
     // Uncertainty scenes: the invalid command's kind is absent, the valid one names the target.
@@ -279,9 +308,12 @@ impl Policy for Noisy {
             .iter()
             .map(|o| {
                 // Deterministic per observation.
-                let h = o.sentence.bytes().fold(o.start_joints[0].to_bits(), |h, b| {
-                    (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
-                });
+                let h = o
+                    .sentence
+                    .bytes()
+                    .fold(o.start_joints[0].to_bits(), |h, b| {
+                        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+                    });
                 let mut rng = ChaCha8Rng::seed_from_u64(h);
                 (0..passes)
                     .map(|_| std::array::from_fn(|_| 0.3 + rng.random_range(-0.05f32..0.05)))
@@ -335,7 +367,10 @@ fn uncertainty_auroc_is_chance_for_noise_and_one_for_an_informed_spread() {
     };
     let size = (48, 48);
     let u = evaluate_uncertainty(&Noisy { size }, &opts, &hidden()).unwrap();
-    assert_eq!((u.scenes, u.valid_goal_std.len(), u.invalid_goal_std.len()), (60, 60, 60));
+    assert_eq!(
+        (u.scenes, u.valid_goal_std.len(), u.invalid_goal_std.len()),
+        (60, 60, 60)
+    );
     let a = u.auroc_invalid.unwrap();
     assert!((a - 0.5).abs() < 0.15, "noise-only AUROC {a}");
 
@@ -415,9 +450,21 @@ fn broken_policies_fail_episodes_or_error_but_never_panic() {
     assert_eq!(back.conditions, r.conditions);
     write_report(&r, tempfile::tempdir().unwrap().path()).unwrap();
 
-    let e = evaluate_condition(&Broken { size, short: true }, &opts, EvalCondition::Color, &hidden());
+    let e = evaluate_condition(
+        &Broken { size, short: true },
+        &opts,
+        EvalCondition::Color,
+        &hidden(),
+    );
     assert!(e.unwrap_err().to_string().contains("actions"));
-    let e = evaluate(&Broken { size: (64, 64), short: false }, &opts, &hidden());
+    let e = evaluate(
+        &Broken {
+            size: (64, 64),
+            short: false,
+        },
+        &opts,
+        &hidden(),
+    );
     assert!(e.unwrap_err().to_string().contains("48"));
     let bad = EvalOptions {
         episodes: 0,
@@ -444,21 +491,40 @@ fn typed_commands_run_hostile_ones_are_refused_and_figures_are_written() {
         dt: demo.dt,
     };
     let t = scene.target_bowl().kind;
-    let sentence = format!("Put the cube into the {} {} {} bowl!", t.size.name(), t.color.name(), t.shape.name());
+    let sentence = format!(
+        "Put the cube into the {} {} {} bowl!",
+        t.size.name(),
+        t.color.name(),
+        t.shape.name()
+    );
     let out = run_command(&oracle, &robot, &scene, &cam, &sentence, 5).unwrap();
     assert_eq!(out.intended, Some(scene.target));
     assert_eq!(out.landed_in, Some(scene.target));
     assert_eq!(out.success, Some(true));
     assert_eq!(out.goal_std, Some(0.0));
     let v = serde_json::to_value(&out).unwrap();
-    for k in ["landed_in", "landing_xy", "goal_std", "bowls", "unknown_words"] {
+    for k in [
+        "landed_in",
+        "landing_xy",
+        "goal_std",
+        "bowls",
+        "unknown_words",
+    ] {
         assert!(v.get(k).is_some(), "{k}");
     }
     assert_eq!(v["bowls"][0]["index"], 0);
     assert!(v["bowls"][0]["size"].is_string());
 
     let many = "bowl ".repeat(10_000);
-    for hostile in ["", "   \t\n", "red\u{0}bowl", "\u{1b}[31m red bowl", many.as_str(), "go left", "🥣🥣🥣"] {
+    for hostile in [
+        "",
+        "   \t\n",
+        "red\u{0}bowl",
+        "\u{1b}[31m red bowl",
+        many.as_str(),
+        "go left",
+        "🥣🥣🥣",
+    ] {
         let e = run_command(&oracle, &robot, &scene, &cam, hostile, 2);
         assert!(e.is_err(), "{hostile:?}");
         assert!(!e.unwrap_err().to_string().is_empty());
@@ -477,14 +543,40 @@ fn typed_commands_run_hostile_ones_are_refused_and_figures_are_written() {
         target: out.intended,
         landing: out.outcome.as_ref().map(|o| o.landing),
     };
-    scene_figure(&dir.path().join("scene.png"), &scene, &big, &marks, &[sentence.clone()]).unwrap();
-    trajectory_figure(&dir.path().join("trajectory.png"), &out.trajectory, out.dt, Some(out.goal), &sentence).unwrap();
+    scene_figure(
+        &dir.path().join("scene.png"),
+        &scene,
+        &big,
+        &marks,
+        std::slice::from_ref(&sentence),
+    )
+    .unwrap();
+    trajectory_figure(
+        &dir.path().join("trajectory.png"),
+        &out.trajectory,
+        out.dt,
+        Some(out.goal),
+        &sentence,
+    )
+    .unwrap();
     let gif = dir.path().join("rollout.gif");
-    rollout_gif(&gif, &robot, &scene, &out.trajectory, out.dt, out.outcome.as_ref().unwrap(), 128).unwrap();
+    rollout_gif(
+        &gif,
+        &robot,
+        &scene,
+        &out.trajectory,
+        out.dt,
+        out.outcome.as_ref().unwrap(),
+        128,
+    )
+    .unwrap();
     let frames = {
         use image::AnimationDecoder;
         let f = std::io::BufReader::new(std::fs::File::open(&gif).unwrap());
-        image::codecs::gif::GifDecoder::new(f).unwrap().into_frames().count()
+        image::codecs::gif::GifDecoder::new(f)
+            .unwrap()
+            .into_frames()
+            .count()
     };
     assert_eq!(frames, GIF_FRAMES);
     for f in ["scene.png", "trajectory.png"] {
