@@ -43,6 +43,7 @@ fn train_run(data: &Path, out: &Path, epochs: usize) -> (Vec<f64>, mpn_train::tr
             embeddings: loaded.embeddings.clone(),
             progress: false,
             on_step: Some(&mut record),
+            max_epochs_now: None,
         },
     )
     .unwrap();

@@ -154,6 +154,7 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
             embeddings,
             progress: !args.quiet,
             on_step: None,
+            max_epochs_now: None,
         },
     )?;
     println!("{}", serde_json::to_string(&summary)?);

@@ -442,6 +442,9 @@ pub struct TrainOptions<'a> {
     pub progress: bool,
     /// Called after every optimizer step with (step, loss): used by tests and the CLI.
     pub on_step: Option<&'a mut dyn FnMut(u64, f64)>,
+    /// Stop after this many epochs in this invocation (time-sliced training; resume later
+    /// with the same config and get exactly the uninterrupted run).
+    pub max_epochs_now: Option<usize>,
 }
 
 /// Trains (or resumes) a run.
@@ -493,6 +496,12 @@ pub fn train(
         }
         (None, JointNorm::fit(&train_split.joints))
     };
+    // Use the normalization exactly as `config.json` stores it, so a resumed run (which
+    // reads it back) computes with bit-identical values.
+    let norm: JointNorm = serde_json::to_string(&norm)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(norm);
     cfg.joint_norm = norm.clone();
     cfg.data = data;
     write_json(&dir.config(), &cfg)?;
@@ -542,7 +551,11 @@ pub fn train(
     let run_start = Instant::now();
     let mut trained = 0usize;
     let mut stopped_early = None;
+    let first_epoch = state.epoch;
     while state.epoch < p.epochs {
+        if opts.max_epochs_now.is_some_and(|m| state.epoch - first_epoch >= m) {
+            break;
+        }
         let epoch = state.epoch + 1;
         let t0 = Instant::now();
         let mut order: Vec<usize> = (0..n).collect();

@@ -3,3 +3,4 @@ mod optim;
 mod dataset;
 mod instruct;
 mod eval;
+mod train;
