@@ -96,18 +96,18 @@ pub fn run(args: Args) -> Result<()> {
         print_bowls(&SceneInfo::of(&scene));
         println!("command: \"{}\"", out.sentence);
         println!("bowls fitting the words: {:?}", out.matching_bowls);
-        match (out.landed_in, out.landing_xy) {
-            (Some(i), _) => println!("the cube landed in bowl {i}"),
-            (None, Some([x, y])) => {
+        match (out.landed_in, out.failure.as_deref(), out.landing_xy) {
+            (Some(i), _, _) => println!("the cube landed in bowl {i}"),
+            (None, Some("missed_bowls"), Some([x, y])) => {
                 println!("the cube rests outside every bowl at ({x:.3}, {y:.3}) m")
             }
-            (None, None) => println!("the cube did not come to rest"),
+            (None, _, _) => println!(
+                "the cube did not land: {}",
+                out.failure_detail.as_deref().unwrap_or("unknown reason")
+            ),
         }
         if let Some(ok) = out.success {
             println!("success (landed in the one fitting bowl): {ok}");
-        }
-        if let Some(why) = &out.failure_detail {
-            println!("physics: {why}");
         }
         if let Some(s) = out.goal_std {
             println!("goal spread over {} passes: {s:.4} rad", out.mc_samples);

@@ -213,7 +213,9 @@ pub struct CommandOutcome {
     pub intended: Option<usize>,
     /// Bowl the cube rests in.
     pub landed_in: Option<usize>,
-    /// Plan-view resting point of the cube, metres (`null` if not finite).
+    /// Plan-view position where the cube ended, metres (`mpn_sim::Outcome::landing`: its
+    /// resting point; the TCP at the last sample when it was never released, at the
+    /// start for a rejected trajectory; `null` if not finite).
     pub landing_xy: Option<[f64; 2]>,
     /// `landed_in == intended` when a single bowl is intended, else `null`.
     pub success: Option<bool>,
