@@ -11,11 +11,12 @@ use crate::{eval, gen_data, train};
 
 const AFTER_HELP: &str = "\
 Steps (each resumable: rerunning skips complete dataset shards; training continues with
---resume when the run directory already holds a checkpoint):
-  1. gen-data --preset P --out data/P            (seed 0)
-  2. train    --preset P --data data/P --out runs/P
-  3. eval     --checkpoint runs/P/best (or runs/P) --episodes E --mc-samples K
-              --report runs/P/eval --json runs/P/eval/eval.json
+--resume when the run directory already holds a checkpoint). D = --data (default data/P),
+R = --out (default runs/P):
+  1. gen-data --preset P --out D                 (seed 0)
+  2. train    --preset P --data D --out R
+  3. eval     --checkpoint R/best (or R) --episodes E --mc-samples K
+              --report R/eval --json R/eval/eval.json
 Evaluation size per preset: tiny 20 episodes × 5 passes, quick 200 × 20, paper 500 × 30.
 
 Examples:
@@ -38,6 +39,12 @@ pub struct Args {
     /// Override train.epochs.
     #[arg(long)]
     pub epochs: Option<usize>,
+    /// Dataset directory (default data/<preset>).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Run directory (default runs/<preset>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -77,8 +84,14 @@ fn s(p: &Path) -> String {
 pub fn run(args: Args) -> Result<()> {
     let root = workspace_root();
     let p = args.preset.as_str();
-    let data = root.join("data").join(p);
-    let run_dir = root.join("runs").join(p);
+    let data = args
+        .data
+        .clone()
+        .unwrap_or_else(|| root.join("data").join(p));
+    let run_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| root.join("runs").join(p));
     let quiet: Vec<String> = if args.quiet {
         vec!["--quiet".into()]
     } else {
