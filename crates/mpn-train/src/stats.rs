@@ -13,7 +13,10 @@ pub fn wilson95(successes: usize, n: usize) -> [f64; 2] {
     let denom = 1.0 + z * z / n;
     let centre = (p + z * z / (2.0 * n)) / denom;
     let half = z * ((p * (1.0 - p) / n) + z * z / (4.0 * n * n)).sqrt() / denom;
-    [(centre - half).max(0.0), (centre + half).min(1.0)]
+    // At 0 % and 100 % the bound is exactly the rate; rounding must not move it inside.
+    let lo = if successes == 0 { 0.0 } else { (centre - half).max(0.0) };
+    let hi = if successes as f64 == n { 1.0 } else { (centre + half).min(1.0) };
+    [lo, hi]
 }
 
 /// Area under the ROC curve of `scores` as a detector of `positives` vs `negatives`
@@ -94,6 +97,8 @@ mod tests {
         let [lo, hi] = wilson95(500, 500);
         assert!(hi == 1.0 && (lo - 0.99238).abs() < 1e-4, "{lo}");
         assert_eq!(wilson95(0, 0), [0.0, 1.0]);
+        assert_eq!(wilson95(10, 10)[1], 1.0);
+        assert_eq!(wilson95(0, 3)[0], 0.0);
     }
 
     #[test]
