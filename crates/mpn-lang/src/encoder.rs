@@ -285,7 +285,12 @@ impl NgramCnn {
 impl SentenceEncoder for NgramCnn {
     fn encode_t(&self, ids: &Tensor, train: bool) -> Result<Tensor> {
         let f = self.features(ids)?;
-        let f = self.dropout.forward_t(&f, train)?;
+        // candle's dropout draws a mask even for p = 0: skip it.
+        let f = if train && self.cfg.dropout > 0.0 {
+            self.dropout.forward_t(&f, true)?
+        } else {
+            f
+        };
         Ok(self.cfg.activation.apply(&self.proj.forward(&f)?)?)
     }
 

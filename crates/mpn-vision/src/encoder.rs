@@ -368,7 +368,12 @@ impl ResidualEncoder {
 impl ImageEncoder for ResidualEncoder {
     fn encode_t(&self, image: &Tensor, sentence: &Tensor, train: bool) -> Result<Tensor> {
         let f = self.features(image, sentence)?;
-        let f = self.dropout.forward_t(&f, train)?;
+        // candle's dropout draws a mask even for p = 0: skip it.
+        let f = if train && self.cfg.dropout > 0.0 {
+            self.dropout.forward_t(&f, true)?
+        } else {
+            f
+        };
         Ok(self.head.forward(&f)?)
     }
 
