@@ -84,7 +84,15 @@ fn tiny_pipeline_trains_checkpoints_and_reloads_identically() {
     let (losses_a, summary) = train_run(&data, &run_a, 2);
     assert_eq!(summary.epochs, 2);
     assert!(summary.steps > 0 && losses_a.iter().all(|l| l.is_finite()));
-    for f in ["config.json", "model.safetensors", "optimizer.safetensors", "state.json", "metrics.jsonl", "best/model.safetensors", "loss.png"] {
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "optimizer.safetensors",
+        "state.json",
+        "metrics.jsonl",
+        "best/model.safetensors",
+        "loss.png",
+    ] {
         assert!(run_a.join(f).is_file(), "missing {f}");
     }
 

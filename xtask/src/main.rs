@@ -18,7 +18,11 @@ mod train;
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
-#[command(name = "cargo xtask", about = "mpn pipelines: data, training, evaluation", version)]
+#[command(
+    name = "cargo xtask",
+    about = "mpn pipelines: data, training, evaluation",
+    version
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

@@ -64,18 +64,22 @@ pub fn set_threads(threads: Option<usize>) -> Result<()> {
         anyhow::ensure!(n > 0, "--threads must be at least 1");
         // candle and gemm read RAYON_NUM_THREADS; rayon's global pool is built from it too.
         std::env::set_var("RAYON_NUM_THREADS", n.to_string());
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
     }
     Ok(())
 }
 
 /// Loads the run config for `args` (preset file or --config, plus overrides).
 pub fn load_config(args: &Args) -> Result<RunConfig> {
-    let path = args
-        .config
-        .clone()
-        .unwrap_or_else(|| workspace_root().join("assets/configs").join(format!("{}.toml", args.preset)));
-    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read config {}", path.display()))?;
+    let path = args.config.clone().unwrap_or_else(|| {
+        workspace_root()
+            .join("assets/configs")
+            .join(format!("{}.toml", args.preset))
+    });
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read config {}", path.display()))?;
     let mut overrides = args.set.clone();
     if let Some(e) = args.epochs {
         overrides.push(format!("train.epochs={e}"));

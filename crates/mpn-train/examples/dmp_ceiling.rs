@@ -14,7 +14,11 @@ fn main() -> anyhow::Result<()> {
     let k: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(25);
     let robot = Robot::ur5()?;
     let demo_cfg = DemoConfig::default();
-    let dmp = Dmp::new(DmpConfig::new(7, k, demo_cfg.steps, demo_cfg.dt), &Device::Cpu, DType::F64)?;
+    let dmp = Dmp::new(
+        DmpConfig::new(7, k, demo_cfg.steps, demo_cfg.dt),
+        &Device::Cpu,
+        DType::F64,
+    )?;
     let (mut ok, mut err_sum, mut max_fit) = (0usize, 0.0f64, 0.0f64);
     for seed in 0..n as u64 {
         let scene = sample_scene(1_000_000 + seed, &SceneSpec::default())?;
@@ -23,9 +27,16 @@ fn main() -> anyhow::Result<()> {
         let t = Tensor::from_vec(flat.clone(), (1, demo_cfg.steps, 7), &Device::Cpu)?;
         let p = dmp.fit(&t, 1e-8)?;
         let y = dmp.rollout(&p)?.flatten_all()?.to_vec1::<f64>()?;
-        let fit_err = y.iter().zip(&flat).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let fit_err = y
+            .iter()
+            .zip(&flat)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         max_fit = max_fit.max(fit_err);
-        let traj: Vec<[f32; 7]> = y.chunks_exact(7).map(|r| std::array::from_fn(|j| r[j] as f32)).collect();
+        let traj: Vec<[f32; 7]> = y
+            .chunks_exact(7)
+            .map(|r| std::array::from_fn(|j| r[j] as f32))
+            .collect();
         let out = execute(&robot, &scene, &traj, demo.dt);
         ok += out.success as usize;
         err_sum += out.target_error_cm;

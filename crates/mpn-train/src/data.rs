@@ -39,7 +39,10 @@ pub fn load_training_data(dir: &Path, spec: &LanguageSpec) -> Result<LoadedData>
         let mut tokens = Vec::with_capacity(b.n * language.sentence_len());
         for (i, s) in b.sentences.iter().enumerate() {
             let enc = language.encode(s).map_err(|e| {
-                TrainError::corrupt(dir.join("manifest.json"), format!("{} sentence {i} `{s}`: {e}", split.name()))
+                TrainError::corrupt(
+                    dir.join("manifest.json"),
+                    format!("{} sentence {i} `{s}`: {e}", split.name()),
+                )
             })?;
             tokens.extend_from_slice(&enc.ids);
         }

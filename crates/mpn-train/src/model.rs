@@ -17,11 +17,11 @@ use std::sync::Mutex;
 
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{Linear, VarBuilder};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use mpn_dmp::{Dmp, DmpConfig, DmpParams};
 use mpn_lang::{NgramCnn, NgramCnnConfig, SentenceEncoder};
 use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::{Result, TrainError};
@@ -186,7 +186,13 @@ impl SeededDropout {
                 message: "RNG lock poisoned".into(),
             })?;
             (0..n)
-                .map(|_| if rng.random::<f32>() < keep { 1.0 / keep } else { 0.0 })
+                .map(|_| {
+                    if rng.random::<f32>() < keep {
+                        1.0 / keep
+                    } else {
+                        0.0
+                    }
+                })
                 .collect()
         };
         let mask = Tensor::from_vec(mask, x.dims(), x.device())?.to_dtype(x.dtype())?;

@@ -553,7 +553,10 @@ pub fn train(
     let mut stopped_early = None;
     let first_epoch = state.epoch;
     while state.epoch < p.epochs {
-        if opts.max_epochs_now.is_some_and(|m| state.epoch - first_epoch >= m) {
+        if opts
+            .max_epochs_now
+            .is_some_and(|m| state.epoch - first_epoch >= m)
+        {
             break;
         }
         let epoch = state.epoch + 1;

@@ -1,6 +1,6 @@
 //! Integration tests of the public `mpn-train` API.
-mod optim;
 mod dataset;
-mod instruct;
 mod eval;
+mod instruct;
+mod optim;
 mod train;

@@ -20,7 +20,11 @@ fn config(overrides: &[&str]) -> Result<RunConfig, TrainError> {
 
 fn data(dir: &Path) -> LoadedData {
     let preset = DataPreset::tiny().with_episodes(20, Some(4)).unwrap();
-    let opts = GenOptions { config: preset.config(11), shard: None, force: false };
+    let opts = GenOptions {
+        config: preset.config(11),
+        shard: None,
+        force: false,
+    };
     generate(dir, &opts, &indicatif::ProgressBar::hidden()).unwrap();
     load_training_data(dir, &config(&[]).unwrap().language).unwrap()
 }
@@ -40,7 +44,14 @@ fn run(
         &d.train,
         &d.validation,
         Some(d.data_ref.clone()),
-        TrainOptions { out, resume, embeddings: d.embeddings.clone(), progress: false, on_step: None, max_epochs_now },
+        TrainOptions {
+            out,
+            resume,
+            embeddings: d.embeddings.clone(),
+            progress: false,
+            on_step: None,
+            max_epochs_now,
+        },
     )
 }
 
@@ -52,20 +63,36 @@ fn an_interrupted_and_resumed_run_continues_where_it_stopped() {
     let s1 = run(&d, &straight, &["train.epochs=3"], false, None).unwrap();
     let sliced = tmp.path().join("sliced");
     run(&d, &sliced, &["train.epochs=3"], false, Some(1)).unwrap();
-    let st: TrainerState = serde_json::from_str(&std::fs::read_to_string(sliced.join("state.json")).unwrap()).unwrap();
+    let st: TrainerState =
+        serde_json::from_str(&std::fs::read_to_string(sliced.join("state.json")).unwrap()).unwrap();
     assert_eq!(st.epoch, 1);
     let s2 = run(&d, &sliced, &["train.epochs=3"], true, None).unwrap();
-    assert_eq!((s2.epochs, s2.steps), (s1.epochs, s1.steps), "the step count continues the first run");
+    assert_eq!(
+        (s2.epochs, s2.steps),
+        (s1.epochs, s1.steps),
+        "the step count continues the first run"
+    );
     let metrics = |p: &Path| -> Vec<serde_json::Value> {
-        std::fs::read_to_string(p.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+        std::fs::read_to_string(p.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
     };
     let (a, b) = (metrics(&straight), metrics(&sliced));
-    assert_eq!(b.len(), 3, "one metrics line per epoch, none lost or repeated");
+    assert_eq!(
+        b.len(),
+        3,
+        "one metrics line per epoch, none lost or repeated"
+    );
     // The epoch before the interruption is bit-identical; after the resume the run follows
     // the uninterrupted one to float rounding (see docs/reliability.md).
     assert_eq!(a[0]["val_loss"], b[0]["val_loss"]);
     for (x, y) in a.iter().zip(&b) {
-        let (x, y) = (x["val_loss"].as_f64().unwrap(), y["val_loss"].as_f64().unwrap());
+        let (x, y) = (
+            x["val_loss"].as_f64().unwrap(),
+            y["val_loss"].as_f64().unwrap(),
+        );
         assert!((x - y).abs() <= 1e-3 * x.abs(), "val loss {x} vs {y}");
     }
     MpnPolicy::load(&sliced).unwrap();
@@ -78,7 +105,10 @@ fn a_second_run_into_the_same_directory_needs_resume() {
     let out = tmp.path().join("run");
     run(&d, &out, &["train.epochs=1"], false, None).unwrap();
     let err = run(&d, &out, &["train.epochs=1"], false, None).unwrap_err();
-    assert!(matches!(err, TrainError::Refused { .. }) && err.to_string().contains("--resume"), "{err}");
+    assert!(
+        matches!(err, TrainError::Refused { .. }) && err.to_string().contains("--resume"),
+        "{err}"
+    );
     let err = run(&d, &out, &["train.epochs=2", "model.hidden=8"], true, None).unwrap_err();
     assert!(err.to_string().contains("model config differs"), "{err}");
 }
@@ -90,7 +120,19 @@ fn divergence_is_reported_and_the_last_good_checkpoint_is_kept() {
     let out = tmp.path().join("run");
     run(&d, &out, &["train.epochs=1"], false, None).unwrap();
     let good = std::fs::read(out.join("model.safetensors")).unwrap();
-    let err = run(&d, &out, &["train.epochs=4", "train.lr=1e30", "train.grad_clip=0.0", "train.warmup_steps=0"], true, None).unwrap_err();
+    let err = run(
+        &d,
+        &out,
+        &[
+            "train.epochs=4",
+            "train.lr=1e30",
+            "train.grad_clip=0.0",
+            "train.warmup_steps=0",
+        ],
+        true,
+        None,
+    )
+    .unwrap_err();
     assert!(matches!(err, TrainError::NotConverging(_)), "{err}");
     assert!(err.to_string().contains("model.safetensors"), "{err}");
     // The checkpoint on disk is a complete, loadable one (the last finished epoch).
@@ -103,11 +145,18 @@ fn config_errors_name_the_field() {
     let e = config(&["train.lrr=1"]).unwrap_err().to_string();
     assert!(e.contains("train.lrr"), "{e}");
     let e = config(&["train.batch_size=0"]).unwrap_err().to_string();
-    assert!(e.contains("train.batch_size") && e.contains("tiny.toml"), "{e}");
+    assert!(
+        e.contains("train.batch_size") && e.contains("tiny.toml"),
+        "{e}"
+    );
     let e = config(&["model.dropout=1.5"]).unwrap_err().to_string();
     assert!(e.contains("dropout"), "{e}");
-    let text = std::fs::read_to_string(config_path()).unwrap().replace("[train]", "[train]\nbogus = 1");
-    let e = RunConfig::from_toml(&text, &config_path(), &[]).unwrap_err().to_string();
+    let text = std::fs::read_to_string(config_path())
+        .unwrap()
+        .replace("[train]", "[train]\nbogus = 1");
+    let e = RunConfig::from_toml(&text, &config_path(), &[])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("bogus") && e.contains("tiny.toml"), "{e}");
 }
 
@@ -121,7 +170,10 @@ fn corrupt_checkpoints_are_rejected_with_the_file_named() {
     let weights = out.join("model.safetensors");
     let original = std::fs::read(&weights).unwrap();
     let expect_err = |what: &str| {
-        let e = MpnPolicy::load(&out).err().unwrap_or_else(|| panic!("{what}: loaded")).to_string();
+        let e = MpnPolicy::load(&out)
+            .err()
+            .unwrap_or_else(|| panic!("{what}: loaded"))
+            .to_string();
         assert!(e.contains("model.safetensors"), "{what}: {e}");
     };
     // Truncated.
@@ -141,7 +193,14 @@ fn corrupt_checkpoints_are_rejected_with_the_file_named() {
     expect_err("non-finite weight");
     // Another model's weights (wrong shapes / missing tensors).
     let other = tmp.path().join("other");
-    run(&d, &other, &["train.epochs=1", "model.hidden=16"], false, None).unwrap();
+    run(
+        &d,
+        &other,
+        &["train.epochs=1", "model.hidden=16"],
+        false,
+        None,
+    )
+    .unwrap();
     std::fs::copy(other.join("model.safetensors"), &weights).unwrap();
     expect_err("wrong shapes");
     // Missing file.
