@@ -45,6 +45,12 @@ enum Cmd {
 }
 
 fn main() -> anyhow::Result<()> {
+    // candle 0.11 re-reads /proc/cpuinfo on every matmul unless RAYON_NUM_THREADS is set
+    // (~24 µs per call): pin it to the machine's parallelism before any tensor work.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    }
     match Cli::parse().cmd {
         Cmd::GenData(args) => gen_data::run(args),
         Cmd::Train(args) => train::run(args),

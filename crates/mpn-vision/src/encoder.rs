@@ -82,6 +82,11 @@ pub struct ResidualEncoderConfig {
     pub dropout: f32,
     /// Activation of the sentence perceptron that produces the `H × W` map.
     pub sentence_activation: Activation,
+    /// Also condition every block on the sentence by FiLM (Perez et al. 2018): after block
+    /// `i`, `x ← x·(1 + γᵢ) + βᵢ` with `(γᵢ, βᵢ) = Linear(e_s)` per channel. An addition to
+    /// the paper's sentence channel that lets the sentence select features directly.
+    #[serde(default)]
+    pub film: bool,
 }
 
 impl ResidualEncoderConfig {
@@ -97,6 +102,7 @@ impl ResidualEncoderConfig {
             pooling: Pooling::Flatten,
             dropout: 0.0,
             sentence_activation: Activation::Tanh,
+            film: false,
         }
     }
 
@@ -302,6 +308,7 @@ pub struct ResidualEncoder {
     cfg: ResidualEncoderConfig,
     sentence_map: Linear,
     blocks: Vec<ResidualBlock>,
+    film: Vec<Linear>,
     dropout: Dropout,
     head: Linear,
 }
@@ -314,8 +321,12 @@ impl ResidualEncoder {
         let sentence_map = candle_nn::linear(cfg.sentence_dim, hw, vb.pp("sentence_map"))?;
         let mut c_in = cfg.image_channels + 1;
         let mut blocks = Vec::with_capacity(cfg.channels.len());
+        let mut film = Vec::new();
         for (i, &c) in cfg.channels.iter().enumerate() {
             blocks.push(ResidualBlock::new(c_in, c, vb.pp("blocks").pp(i))?);
+            if cfg.film {
+                film.push(candle_nn::linear(cfg.sentence_dim, 2 * c, vb.pp("film").pp(i))?);
+            }
             c_in = c;
         }
         let head = candle_nn::linear(cfg.pooled_dim(), cfg.out_dim, vb.pp("head"))?;
@@ -323,6 +334,7 @@ impl ResidualEncoder {
             cfg: cfg.clone(),
             sentence_map,
             blocks,
+            film,
             dropout: Dropout::new(cfg.dropout),
             head,
         })
@@ -359,8 +371,15 @@ impl ResidualEncoder {
             .apply(&self.sentence_map.forward(sentence)?)?
             .reshape((b, 1, h, w))?;
         let mut x = cat_channels(image, &map)?;
-        for block in &self.blocks {
+        for (i, block) in self.blocks.iter().enumerate() {
             x = block.forward(&x)?;
+            if let Some(f) = self.film.get(i) {
+                let c = x.dim(1)?;
+                let gb = f.forward(sentence)?; // (B, 2C)
+                let gamma = (gb.narrow(1, 0, c)? + 1.0)?.reshape((b, c, 1, 1))?;
+                let beta = gb.narrow(1, c, c)?.reshape((b, c, 1, 1))?;
+                x = x.broadcast_mul(&gamma)?.broadcast_add(&beta)?;
+            }
         }
         // x: (B, C_last, h', w')
         let feats = match c.pooling {
