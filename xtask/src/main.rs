@@ -5,6 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod eval;
 mod gen_data;
 mod pipeline;
@@ -42,6 +43,8 @@ enum Cmd {
     Run(run::Args),
     /// gen-data → train → eval → report in one command.
     Pipeline(pipeline::Args),
+    /// Benchmark every stage (DMP, data generation, rendering, training step, evaluation).
+    Bench(bench::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -58,5 +61,6 @@ fn main() -> anyhow::Result<()> {
         Cmd::Scene(args) => scene::run(args),
         Cmd::Run(args) => run::run(args),
         Cmd::Pipeline(args) => pipeline::run(args),
+        Cmd::Bench(args) => bench::run(args),
     }
 }

@@ -1,0 +1,191 @@
+//! `cargo xtask bench`: every stage of the pipeline at fixed sizes, as one JSON object.
+//!
+//! Sizes: DMP 256 × 7 × 25 × 400; data generation and rendering on the paper preset's
+//! settings; a training step of the paper preset's model at its batch size on synthetic
+//! data; 1024² f32 matmul as the machine's reference; evaluation episodes (render, policy
+//! with MC passes, physics) with an untrained paper-preset MPN.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use mpn_dmp::{trajectory_mse, Dmp, DmpConfig, DmpParams};
+use mpn_train::dataset::{generate_episode, DataPreset};
+use mpn_train::eval::{evaluate, EvalCondition, EvalOptions};
+use mpn_train::model::{Mpn, MpnInput, DOFS};
+use mpn_train::train::{save_weights, RunConfig};
+use mpn_train::vocab::Language;
+use rayon::prelude::*;
+
+use crate::train::workspace_root;
+
+/// Arguments of `bench`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Also write the JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Timed repetitions per micro-benchmark (medians are reported).
+    #[arg(long, default_value_t = 20)]
+    runs: usize,
+}
+
+fn median_ms(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    for _ in 0..3 {
+        f()?;
+    }
+    let mut t = Vec::with_capacity(runs);
+    for _ in 0..runs.max(1) {
+        let s = Instant::now();
+        f()?;
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[t.len() / 2])
+}
+
+/// FLOPs of one forward pass of the paper model's convolutions and linear layers (the
+/// backward pass is counted as twice the forward).
+fn model_flops(cfg: &RunConfig, b: usize) -> f64 {
+    let v = &cfg.model.vision;
+    let (mut h, mut w, mut c_in) = (v.image_height, v.image_width, v.image_channels + 1);
+    let mut f = 0.0;
+    for &c in &v.channels {
+        let (ho, wo) = (h.div_ceil(2), w.div_ceil(2));
+        let px = (ho * wo) as f64;
+        f += 2.0 * px * (c * c_in * 9) as f64; // conv1, stride 2
+        f += 2.0 * px * (c * c * 9) as f64; // conv2
+        f += 2.0 * px * (c * c_in) as f64; // 1×1 shortcut
+        (h, w, c_in) = (ho, wo, c);
+    }
+    f += 2.0 * (v.sentence_dim * v.image_height * v.image_width) as f64;
+    let l = &cfg.model.language;
+    for &n in &l.widths {
+        f += 2.0 * ((l.sentence_len - n + 1) * n * l.embedding_dim * l.filters) as f64;
+    }
+    f += 2.0 * (cfg.model.hidden * (v.out_dim + 2 * cfg.model.head_hidden)) as f64;
+    f += 2.0 * (cfg.model.head_hidden * DOFS * (cfg.model.dmp.basis + 1)) as f64;
+    f * b as f64
+}
+
+/// Runs `bench`.
+pub fn run(a: Args) -> Result<()> {
+    let dev = Device::Cpu;
+    let threads = rayon::current_num_threads();
+    let root = workspace_root();
+    let cfg_path = root.join("assets/configs/paper.toml");
+    let text = std::fs::read_to_string(&cfg_path)
+        .with_context(|| format!("cannot read {}", cfg_path.display()))?;
+    let mut cfg = RunConfig::from_toml(&text, &cfg_path, &[])?;
+
+    // DMP.
+    let mut dmp = Dmp::new(DmpConfig::new(7, 25, 400, 1.0 / 400.0), &dev, DType::F32)?;
+    dmp.set_check_finite(false);
+    let y0 = Var::randn(0f32, 1.0, (256, 7), &dev)?;
+    let g = Var::randn(0f32, 1.0, (256, 7), &dev)?;
+    let wts = Var::randn(0f32, 100.0, (256, 7, 25), &dev)?;
+    let p = DmpParams::new(
+        y0.as_tensor().clone(),
+        g.as_tensor().clone(),
+        wts.as_tensor().clone(),
+    );
+    let target = Tensor::zeros((256, 400, 7), DType::F32, &dev)?;
+    let dmp_forward_ms = median_ms(a.runs, || Ok(dmp.rollout(&p).map(|_| ())?))?;
+    let dmp_forward_backward_ms = median_ms(a.runs, || {
+        let y = dmp.rollout(&p)?;
+        trajectory_mse(&y, &target, None)?.backward()?;
+        Ok(())
+    })?;
+
+    // Data generation (demonstration + render + sentence) and rendering, paper settings.
+    let data_cfg = DataPreset::paper().config(0);
+    let robot = mpn_sim::Robot::ur5()?;
+    let n_demo = 400;
+    let t0 = Instant::now();
+    (0..n_demo)
+        .into_par_iter()
+        .map(|i| generate_episode(&data_cfg, &robot, i).map(|_| ()))
+        .collect::<mpn_train::Result<Vec<()>>>()?;
+    let gen_demos_per_s = n_demo as f64 / t0.elapsed().as_secs_f64();
+    let scene = mpn_sim::sample_scene(7, &mpn_sim::SceneSpec::default())?;
+    let cam = data_cfg.camera.clone();
+    let render_ms = median_ms(a.runs, || {
+        std::hint::black_box(mpn_sim::render(&scene, &cam));
+        Ok(())
+    })?;
+
+    // Training step of the paper model at its batch size, synthetic inputs.
+    let language = Language::load(&cfg.language)?;
+    let vm = VarMap::new();
+    let model = Mpn::new(
+        &cfg.model,
+        language.embeddings()?,
+        VarBuilder::from_varmap(&vm, DType::F32, &dev),
+    )?;
+    let b = cfg.train.batch_size;
+    let (h, w) = (cfg.model.vision.image_height, cfg.model.vision.image_width);
+    let input = MpnInput {
+        images: Tensor::randn(0f32, 1.0, (b, 3, h, w), &dev)?,
+        tokens: Tensor::ones((b, cfg.model.language.sentence_len), DType::U32, &dev)?,
+        start: Tensor::randn(0f32, 1.0, (b, DOFS), &dev)?,
+    };
+    let demo = Tensor::randn(0f32, 1.0, (b, cfg.model.dmp.steps, DOFS), &dev)?;
+    let step_ms = median_ms(a.runs.min(10), || {
+        let out = model.forward_t(&input, true)?;
+        trajectory_mse(&out.trajectory, &demo, None)?.backward()?;
+        Ok(())
+    })?;
+    let train_samples_per_s = b as f64 / (step_ms / 1e3);
+    let train_step_gflops = 3.0 * model_flops(&cfg, b) / (step_ms / 1e3) / 1e9;
+
+    // Reference matmul.
+    let m = Tensor::randn(0f32, 1.0, (1024, 1024), &dev)?;
+    let mm_ms = median_ms(a.runs, || Ok(m.matmul(&m).map(|_| ())?))?;
+    let matmul_gflops = 2.0 * 1024f64.powi(3) / (mm_ms / 1e3) / 1e9;
+
+    // Evaluation with an untrained paper-preset MPN (MC passes included).
+    let tmp = std::env::temp_dir().join(format!("mpn-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp)?;
+    cfg.camera = cam.clone();
+    cfg.language.fingerprint = Some(language.fingerprint());
+    save_weights(&vm, &tmp.join("model.safetensors"))?;
+    std::fs::write(tmp.join("config.json"), serde_json::to_string_pretty(&cfg)?)?;
+    let policy = mpn_train::checkpoint::MpnPolicy::load(&tmp)?;
+    let opts = EvalOptions {
+        episodes: 100,
+        mc_samples: 30,
+        uncertainty_scenes: Some(50),
+        camera: cam,
+        conditions: vec![
+            EvalCondition::Color,
+            EvalCondition::Size,
+            EvalCondition::Shape,
+        ],
+        keep_episodes: false,
+        ..EvalOptions::default()
+    };
+    let report = evaluate(&policy, &opts, &indicatif::ProgressBar::hidden())?;
+    let episodes = 3 * 100 + 2 * 50;
+    let eval_episodes_per_s = episodes as f64 / report.wall_s;
+    let _ = std::fs::remove_dir_all(&tmp);
+
+    let out = serde_json::json!({
+        "dmp_forward_ms": dmp_forward_ms,
+        "dmp_forward_backward_ms": dmp_forward_backward_ms,
+        "gen_demos_per_s": gen_demos_per_s,
+        "render_ms": render_ms,
+        "train_samples_per_s": train_samples_per_s,
+        "train_step_gflops": train_step_gflops,
+        "matmul_gflops": matmul_gflops,
+        "eval_episodes_per_s": eval_episodes_per_s,
+        "threads": threads,
+    });
+    println!("{out}");
+    if let Some(path) = a.json {
+        std::fs::write(&path, format!("{out}\n"))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
