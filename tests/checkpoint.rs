@@ -1,0 +1,69 @@
+//! Regression test of the shipped checkpoint (`assets/checkpoints/mpn`): evaluating a small
+//! fixed set of scenarios gives the success rates recorded when it was committed
+//! (`expected.json` beside it). Evaluation is deterministic, so the tolerance only absorbs
+//! float differences across machines: at most one episode per condition may flip.
+//!
+//! Re-record after replacing the checkpoint: `MPN_BLESS=1 cargo test -p mpn-tests --test checkpoint`.
+
+use std::path::Path;
+
+use mpn_train::checkpoint::MpnPolicy;
+use mpn_train::eval::{evaluate, EvalCondition, EvalOptions};
+use mpn_train::policy::Policy;
+
+const EPISODES: usize = 12;
+
+#[test]
+fn shipped_checkpoint_reproduces_its_recorded_success_rates() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/checkpoints/mpn");
+    let policy = MpnPolicy::load(&dir).expect("the shipped checkpoint loads");
+    assert_eq!(
+        policy.image_size(),
+        (
+            policy.camera().height as usize,
+            policy.camera().width as usize
+        )
+    );
+    let opts = EvalOptions {
+        checkpoint: "assets/checkpoints/mpn".into(),
+        episodes: EPISODES,
+        seed: 12345,
+        mc_samples: 0,
+        camera: policy.camera(),
+        conditions: vec![
+            EvalCondition::Color,
+            EvalCondition::Size,
+            EvalCondition::Shape,
+        ],
+        keep_episodes: false,
+        ..EvalOptions::default()
+    };
+    let report = evaluate(&policy, &opts, &indicatif::ProgressBar::hidden()).unwrap();
+    let got: serde_json::Value = serde_json::to_value(&report).unwrap();
+    let rates: serde_json::Map<String, serde_json::Value> = ["color", "size", "shape"]
+        .iter()
+        .map(|c| (c.to_string(), got["conditions"][c]["success_rate"].clone()))
+        .collect();
+    let expected_path = dir.join("expected.json");
+    if std::env::var_os("MPN_BLESS").is_some() {
+        let text = serde_json::to_string_pretty(&serde_json::json!({
+            "seed": opts.seed, "episodes": EPISODES, "success_rate": rates,
+        }))
+        .unwrap();
+        std::fs::write(&expected_path, text + "\n").unwrap();
+        return;
+    }
+    let expected: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&expected_path).expect("expected.json"))
+            .unwrap();
+    for c in ["color", "size", "shape"] {
+        let (e, g) = (
+            expected["success_rate"][c].as_f64().unwrap(),
+            rates[c].as_f64().unwrap(),
+        );
+        assert!(
+            (e - g).abs() <= 1.0 / EPISODES as f64 + 1e-9,
+            "{c}: success rate {g} vs recorded {e}"
+        );
+    }
+}
