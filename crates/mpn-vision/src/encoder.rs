@@ -325,7 +325,11 @@ impl ResidualEncoder {
         for (i, &c) in cfg.channels.iter().enumerate() {
             blocks.push(ResidualBlock::new(c_in, c, vb.pp("blocks").pp(i))?);
             if cfg.film {
-                film.push(candle_nn::linear(cfg.sentence_dim, 2 * c, vb.pp("film").pp(i))?);
+                film.push(candle_nn::linear(
+                    cfg.sentence_dim,
+                    2 * c,
+                    vb.pp("film").pp(i),
+                )?);
             }
             c_in = c;
         }
@@ -398,7 +402,13 @@ fn spatial_soft_argmax(x: &Tensor) -> Result<Tensor> {
     let flat = x.reshape((b, c, h * w))?;
     // `softmax_last_dim` has no backward; the composed softmax does.
     let p = candle_nn::ops::softmax(&flat, candle_core::D::Minus1)?;
-    let coord = |i: usize, n: usize| if n > 1 { 2.0 * i as f32 / (n - 1) as f32 - 1.0 } else { 0.0 };
+    let coord = |i: usize, n: usize| {
+        if n > 1 {
+            2.0 * i as f32 / (n - 1) as f32 - 1.0
+        } else {
+            0.0
+        }
+    };
     let mut grid = Vec::with_capacity(h * w * 2);
     for yi in 0..h {
         for xi in 0..w {
@@ -408,7 +418,10 @@ fn spatial_soft_argmax(x: &Tensor) -> Result<Tensor> {
     }
     let grid = Tensor::from_vec(grid, (h * w, 2), x.device())?.to_dtype(x.dtype())?;
     // (B·C, h·w) @ (h·w, 2) → (B, C, 2) → (B, 2·C)
-    let xy = p.reshape((b * c, h * w))?.matmul(&grid)?.reshape((b, 2 * c))?;
+    let xy = p
+        .reshape((b * c, h * w))?
+        .matmul(&grid)?
+        .reshape((b, 2 * c))?;
     let mean = flat.mean(2)?;
     Ok(Tensor::cat(&[xy, mean], 1)?)
 }
@@ -474,7 +487,11 @@ mod soft_argmax_tests {
         let x = Var::from_vec(v, (1, 1, 4, 4), &dev)?;
         let f = spatial_soft_argmax(x.as_tensor())?.to_vec2::<f32>()?;
         assert!((f[0][0] - 1.0).abs() < 1e-3, "x = {}", f[0][0]);
-        assert!((f[0][1] - (2.0 / 3.0 - 1.0)).abs() < 1e-3, "y = {}", f[0][1]);
+        assert!(
+            (f[0][1] - (2.0 / 3.0 - 1.0)).abs() < 1e-3,
+            "y = {}",
+            f[0][1]
+        );
         let grads = spatial_soft_argmax(x.as_tensor())?.sum_all()?.backward()?;
         assert!(grads.get(x.as_tensor()).is_some());
         Ok(())
