@@ -6,6 +6,7 @@ use mpn_sim::{render, sample_scene, to_hwc, SceneSpec};
 use mpn_train::checkpoint::MpnPolicy;
 use mpn_train::data::load_training_data;
 use mpn_train::dataset::{generate, DataPreset, GenOptions};
+use mpn_train::eval::{evaluate, EvalOptions};
 use mpn_train::policy::{Observation, Policy};
 use mpn_train::train::{train, RunConfig, TrainOptions};
 
@@ -103,6 +104,49 @@ fn tiny_pipeline_trains_checkpoints_and_reloads_identically() {
     assert_eq!(o1, o2);
     assert_eq!(o1[0].len(), p1.config().model.dmp.steps);
     assert!(o1.iter().flatten().flatten().all(|v| v.is_finite()));
+
+    // Evaluation end to end on a few episodes: the JSON has the contract's keys and ranges.
+    let opts = EvalOptions {
+        checkpoint: run_a.display().to_string(),
+        episodes: 3,
+        mc_samples: 4,
+        uncertainty_scenes: Some(3),
+        camera: p1.camera(),
+        keep_episodes: false,
+        ..EvalOptions::default()
+    };
+    let report = evaluate(&p1, &opts, &indicatif::ProgressBar::hidden()).unwrap();
+    let json = serde_json::to_value(&report).unwrap();
+    for key in ["checkpoint", "seed", "conditions", "uncertainty", "wall_s"] {
+        assert!(json.get(key).is_some(), "missing key {key}");
+    }
+    for c in ["color", "size", "shape", "heldout_words", "six_bowls"] {
+        let v = &json["conditions"][c];
+        assert_eq!(v["episodes"], 3, "{c}");
+        let rate = v["success_rate"].as_f64().unwrap();
+        let (lo, hi) = (
+            v["wilson95"][0].as_f64().unwrap(),
+            v["wilson95"][1].as_f64().unwrap(),
+        );
+        assert!(
+            (0.0..=1.0).contains(&rate) && lo <= rate && rate <= hi && hi <= 1.0,
+            "{c}: {v}"
+        );
+        assert!(v["successes"].as_u64().unwrap() <= 3);
+        assert!(v.get("target_error_cm").is_some());
+    }
+    let u = &json["uncertainty"];
+    assert_eq!(u["mc_samples"], 4);
+    for k in [
+        "valid_goal_std_mean",
+        "invalid_goal_std_mean",
+        "auroc_invalid",
+    ] {
+        assert!(u.get(k).is_some(), "missing uncertainty.{k}");
+    }
+    if let Some(a) = u["auroc_invalid"].as_f64() {
+        assert!((0.0..=1.0).contains(&a));
+    }
 
     // Determinism: the same seed and thread count give the same losses and weights.
     let run_b = tmp.path().join("run-b");
