@@ -150,13 +150,13 @@ impl CustomOp2 for MseGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let d = self.weights.len();
+        /// `w_d (p − t)` in the tensor's own dtype: as fast as a copy.
         fn grad<T: candle_core::WithDType>(p: &[T], t: &[T], w: &[f64]) -> Vec<T> {
-            let d = w.len();
+            let w: Vec<T> = w.iter().map(|&v| T::from_f64(v)).collect();
             let mut out = Vec::with_capacity(p.len());
-            for (pr, tr) in p.chunks_exact(d).zip(t.chunks_exact(d)) {
-                for ((&x, &y), &wd) in pr.iter().zip(tr).zip(w) {
-                    out.push(T::from_f64(wd * (x.to_f64() - y.to_f64())));
+            for (pr, tr) in p.chunks_exact(w.len()).zip(t.chunks_exact(w.len())) {
+                for ((&x, &y), &wd) in pr.iter().zip(tr).zip(&w) {
+                    out.push(wd * (x - y));
                 }
             }
             out
@@ -164,15 +164,7 @@ impl CustomOp2 for MseGrad {
         let out = match s1.dtype() {
             DType::F32 => {
                 let (p, t) = slices::<f32>(s1, l1, s2, l2)?;
-                // f32 arithmetic keeps this pass as fast as a copy.
-                let w: Vec<f32> = self.weights.iter().map(|&w| w as f32).collect();
-                let mut out = Vec::with_capacity(p.len());
-                for (pr, tr) in p.chunks_exact(d).zip(t.chunks_exact(d)) {
-                    for ((&x, &y), &wd) in pr.iter().zip(tr).zip(&w) {
-                        out.push(wd * (x - y));
-                    }
-                }
-                CpuStorage::F32(out)
+                CpuStorage::F32(grad(p, t, &self.weights))
             }
             DType::F64 => {
                 let (p, t) = slices::<f64>(s1, l1, s2, l2)?;
