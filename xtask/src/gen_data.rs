@@ -43,6 +43,10 @@ pub struct Args {
     /// Validation episodes among --episodes.
     #[arg(long, requires = "episodes")]
     validation: Option<usize>,
+    /// Image height = width in pixels instead of the preset's (e.g. 64 or 128 for the
+    /// resolution ablation; train a model whose `model.vision.image_*` match).
+    #[arg(long, value_name = "PIXELS", value_parser = clap::value_parser!(u32).range(8..=512))]
+    image_size: Option<u32>,
     /// Dataset seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -55,7 +59,7 @@ pub struct Args {
     force: bool,
     /// Merge the shards of these part directories into --out and write the manifest
     /// (instead of generating).
-    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with_all = ["preset", "episodes", "validation", "shard"])]
+    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with_all = ["preset", "episodes", "validation", "shard", "image_size"])]
     merge: Vec<PathBuf>,
     /// No progress bar.
     #[arg(long)]
@@ -114,6 +118,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut preset = DataPreset::by_name(name)?;
     if let Some(n) = args.episodes {
         preset = preset.with_episodes(n, args.validation)?;
+    }
+    if let Some(px) = args.image_size {
+        preset.image_size = px;
     }
     let opts = GenOptions {
         config: preset.config(args.seed),

@@ -127,6 +127,14 @@ pub struct MpnConfig {
     pub head_hidden: usize,
     /// Dropout on h and inside the heads; on at training time and for MC sampling.
     pub dropout: f32,
+    /// Dropout on the sentence embedding e_s before it conditions the image encoder (0 =
+    /// off, the paper's design). With it, MC passes also perturb *which* bowl the sentence
+    /// selects, not only the heads.
+    #[serde(default)]
+    pub sentence_dropout: f32,
+    /// Dropout on the task embedding e before the shared perceptron (0 = off).
+    #[serde(default)]
+    pub embedding_dropout: f32,
     /// The DMP the heads parameterize.
     pub dmp: DmpSpec,
     /// Θ = weight_scale · f_G(h): fitted DMP weights are O(100) in normalized space, so
@@ -152,8 +160,14 @@ impl MpnConfig {
         if self.hidden == 0 || self.head_hidden == 0 {
             return bad("hidden", "hidden and head_hidden must be > 0".into());
         }
-        if !(0.0..1.0).contains(&self.dropout) {
-            return bad("dropout", format!("{} is not in [0, 1)", self.dropout));
+        for (what, p) in [
+            ("dropout", self.dropout),
+            ("sentence_dropout", self.sentence_dropout),
+            ("embedding_dropout", self.embedding_dropout),
+        ] {
+            if !(0.0..1.0).contains(&p) {
+                return bad(what, format!("{p} is not in [0, 1)"));
+            }
         }
         if !(self.weight_scale.is_finite() && self.weight_scale > 0.0) {
             return bad(
@@ -256,6 +270,8 @@ pub struct Mpn {
     vision: ResidualEncoder,
     shared: Linear,
     dropout: SeededDropout,
+    sentence_dropout: SeededDropout,
+    embedding_dropout: SeededDropout,
     weights_head: Mlp,
     goal_head: Mlp,
     dmp: Dmp,
@@ -273,10 +289,11 @@ impl Mpn {
         let shared = candle_nn::linear(vision.out_dim(), cfg.hidden, vb.pp("shared"))?;
         let k = cfg.dmp.basis;
         let rng = std::sync::Arc::new(Mutex::new(ChaCha8Rng::seed_from_u64(0)));
-        let drop = || SeededDropout {
-            p: cfg.dropout,
+        let drop_p = |p: f32| SeededDropout {
+            p,
             rng: rng.clone(),
         };
+        let drop = || drop_p(cfg.dropout);
         let weights_head = Mlp::new(
             cfg.hidden,
             cfg.head_hidden,
@@ -300,6 +317,8 @@ impl Mpn {
             vision,
             shared,
             dropout: drop(),
+            sentence_dropout: drop_p(cfg.sentence_dropout),
+            embedding_dropout: drop_p(cfg.embedding_dropout),
             weights_head,
             goal_head,
             dmp,
@@ -329,7 +348,9 @@ impl Mpn {
     pub fn params_t(&self, input: &MpnInput, train: bool) -> Result<(Tensor, Tensor)> {
         let b = input.images.dims().first().copied().unwrap_or(0);
         let e_s = self.language.encode_t(&input.tokens, train)?;
+        let e_s = self.sentence_dropout.forward_t(&e_s, train)?;
         let e = self.vision.encode_t(&input.images, &e_s, train)?;
+        let e = self.embedding_dropout.forward_t(&e, train)?;
         let h = self.shared.forward(&e)?.relu()?;
         let h = self.dropout.forward_t(&h, train)?;
         let weights =

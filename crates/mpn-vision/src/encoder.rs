@@ -87,6 +87,15 @@ pub struct ResidualEncoderConfig {
     /// the paper's sentence channel that lets the sentence select features directly.
     #[serde(default)]
     pub film: bool,
+    /// Feed the sentence as a 4th image channel (the paper's design). `false` removes the
+    /// channel (and its `sentence_map` weights): the sentence then reaches the encoder only
+    /// through FiLM, or not at all — the "without the sentence channel" ablation.
+    #[serde(default = "default_true")]
+    pub sentence_channel: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 impl ResidualEncoderConfig {
@@ -103,6 +112,7 @@ impl ResidualEncoderConfig {
             dropout: 0.0,
             sentence_activation: Activation::Tanh,
             film: false,
+            sentence_channel: true,
         }
     }
 
@@ -306,7 +316,7 @@ impl ResidualBlock {
 #[derive(Debug, Clone)]
 pub struct ResidualEncoder {
     cfg: ResidualEncoderConfig,
-    sentence_map: Linear,
+    sentence_map: Option<Linear>,
     blocks: Vec<ResidualBlock>,
     film: Vec<Linear>,
     dropout: Dropout,
@@ -318,8 +328,16 @@ impl ResidualEncoder {
     pub fn new(cfg: &ResidualEncoderConfig, vb: VarBuilder<'_>) -> Result<Self> {
         cfg.validate()?;
         let hw = cfg.image_height * cfg.image_width;
-        let sentence_map = candle_nn::linear(cfg.sentence_dim, hw, vb.pp("sentence_map"))?;
-        let mut c_in = cfg.image_channels + 1;
+        let sentence_map = if cfg.sentence_channel {
+            Some(candle_nn::linear(
+                cfg.sentence_dim,
+                hw,
+                vb.pp("sentence_map"),
+            )?)
+        } else {
+            None
+        };
+        let mut c_in = cfg.image_channels + usize::from(cfg.sentence_channel);
         let mut blocks = Vec::with_capacity(cfg.channels.len());
         let mut film = Vec::new();
         for (i, &c) in cfg.channels.iter().enumerate() {
@@ -370,11 +388,16 @@ impl ResidualEncoder {
             });
         }
         // Sentence → one H×W map, stacked as the last input channel.
-        let map = c
-            .sentence_activation
-            .apply(&self.sentence_map.forward(sentence)?)?
-            .reshape((b, 1, h, w))?;
-        let mut x = cat_channels(image, &map)?;
+        let mut x = match &self.sentence_map {
+            Some(m) => {
+                let map = c
+                    .sentence_activation
+                    .apply(&m.forward(sentence)?)?
+                    .reshape((b, 1, h, w))?;
+                cat_channels(image, &map)?
+            }
+            None => image.clone(),
+        };
         for (i, block) in self.blocks.iter().enumerate() {
             x = block.forward(&x)?;
             if let Some(f) = self.film.get(i) {
