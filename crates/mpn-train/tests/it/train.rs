@@ -151,6 +151,22 @@ fn config_errors_name_the_field() {
     );
     let e = config(&["model.dropout=1.5"]).unwrap_err().to_string();
     assert!(e.contains("dropout"), "{e}");
+    let e = config(&["model.sentence_dropout=1.0"])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("sentence_dropout"), "{e}");
+    let e = config(&["model.embedding_dropout=-0.1"])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("embedding_dropout"), "{e}");
+    // The ablation switches parse and reach the model config.
+    let c = config(&[
+        "model.vision.sentence_channel=false",
+        "model.sentence_dropout=0.2",
+    ])
+    .unwrap();
+    assert!(!c.model.vision.sentence_channel);
+    assert_eq!(c.model.sentence_dropout, 0.2);
     let text = std::fs::read_to_string(config_path())
         .unwrap()
         .replace("[train]", "[train]\nbogus = 1");

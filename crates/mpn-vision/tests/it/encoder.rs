@@ -143,6 +143,53 @@ fn the_sentence_changes_the_embedding() {
 }
 
 #[test]
+fn without_the_sentence_channel_the_sentence_acts_only_through_film() {
+    let mut cfg = ResidualEncoderConfig::tiny();
+    cfg.sentence_channel = false;
+    let diff = |x: &Tensor, y: &Tensor| {
+        (x - y)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    // No FiLM: no sentence weights at all, and the sentence cannot change the output.
+    let (vm, enc) = build(&cfg);
+    {
+        let data = vm.data().lock().unwrap();
+        assert!(data.keys().all(|k| !k.starts_with("sentence_map")));
+        // The first convolutions see only the image's channels.
+        assert_eq!(
+            data["blocks.0.conv1.weight"].as_tensor().dims(),
+            &[4, 3, 3, 3]
+        );
+    }
+    let (img, s) = inputs(&cfg, 2);
+    let a = enc.encode_t(&img, &s, false).unwrap();
+    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), false).unwrap();
+    assert_eq!(a.dims(), &[2, cfg.out_dim]);
+    assert_eq!(diff(&a, &b), 0.0);
+    // With FiLM the sentence still conditions the features.
+    cfg.film = true;
+    let (_vm, enc) = build(&cfg);
+    let (img, s) = inputs(&cfg, 2);
+    let a = enc.encode_t(&img, &s, false).unwrap();
+    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), false).unwrap();
+    assert!(diff(&a, &b) > 1e-6);
+}
+
+#[test]
+fn configs_without_the_new_field_keep_the_sentence_channel() {
+    let mut v = serde_json::to_value(ResidualEncoderConfig::tiny()).unwrap();
+    v.as_object_mut().unwrap().remove("sentence_channel");
+    let cfg: ResidualEncoderConfig = serde_json::from_value(v).unwrap();
+    assert!(cfg.sentence_channel);
+}
+
+#[test]
 fn wrong_shapes_are_errors_naming_the_argument() {
     let cfg = ResidualEncoderConfig::tiny();
     let (_vm, enc) = build(&cfg);
