@@ -615,7 +615,10 @@ fn oracle_throughput() {
         rayon::current_num_threads()
     );
     for (c, cr) in &r.conditions.0 {
-        eprintln!("{c}: {}/{} {:?}", cr.successes, cr.episodes, cr.failures);
+        eprintln!(
+            "{c}: {}/{} {:?}; target error {:?} cm",
+            cr.successes, cr.episodes, cr.failures, cr.target_error_cm
+        );
         assert!(cr.success_rate >= 0.9);
     }
     assert!(r.wall_s < 180.0);
