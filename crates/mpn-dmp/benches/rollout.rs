@@ -1,4 +1,5 @@
-//! Criterion benches: operator rollout forward and forward+backward, swept over batch and
+//! Criterion benches: operator rollout forward, forward + MSE + backward (unfused
+//! `rollout` + `trajectory_mse`, and the fused `Dmp::rollout_mse`), swept over batch and
 //! steps (7 DOFs, 25 basis functions), plus the step-wise reference at one size.
 
 use candle_core::{DType, Device, Tensor, Var};
@@ -51,6 +52,12 @@ fn bench(c: &mut Criterion) {
                 bench.iter(|| {
                     let y = dmp.rollout(&p).unwrap();
                     let loss = trajectory_mse(&y, &target, None).unwrap();
+                    loss.backward().unwrap()
+                })
+            });
+            group.bench_function(BenchmarkId::new("fused_forward_backward", &id), |bench| {
+                bench.iter(|| {
+                    let loss = dmp.rollout_mse(&p, &target, None).unwrap();
                     loss.backward().unwrap()
                 })
             });

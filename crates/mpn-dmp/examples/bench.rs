@@ -1,5 +1,6 @@
 //! Times the operator rollout at 256 × 7 × 25 × 400 (forward; forward + trajectory-MSE loss +
-//! backward to y0, g and w) and the step-wise integrator; prints medians over repeated runs
+//! backward to y0, g and w, both unfused (`rollout` + `trajectory_mse`) and fused
+//! (`Dmp::rollout_mse`)) and the step-wise integrator; prints medians over repeated runs
 //! after warm-up.
 //!
 //! `cargo run --release -p mpn-dmp --example bench -- --json`
@@ -88,6 +89,17 @@ fn main() -> Result<()> {
         );
         Ok(())
     })?;
+    let fused_forward = median_ms(a.runs, || {
+        dmp.rollout_mse(&p, &target, None)?;
+        Ok(())
+    })?;
+    let fused_forward_backward = median_ms(a.runs, || {
+        let grads = dmp.rollout_mse(&p, &target, None)?.backward()?;
+        for v in [&y0, &g, &w] {
+            anyhow::ensure!(grads.get(v.as_tensor()).is_some(), "missing a gradient");
+        }
+        Ok(())
+    })?;
     let stepwise = median_ms(a.runs.min(20), || {
         dmp.rollout_stepwise(&p)?;
         Ok(())
@@ -98,6 +110,8 @@ fn main() -> Result<()> {
             serde_json::json!({
                 "batch": b, "dofs": d, "basis": k, "steps": a.steps,
                 "forward_ms": forward, "forward_backward_ms": forward_backward,
+                "fused_forward_ms": fused_forward,
+                "fused_forward_backward_ms": fused_forward_backward,
                 "stepwise_forward_ms": stepwise,
             })
         );
@@ -105,6 +119,8 @@ fn main() -> Result<()> {
         println!("{b} × {d} × {k} × {} (median of {} runs)", a.steps, a.runs);
         println!("  operator forward           {forward:8.3} ms");
         println!("  operator forward+backward  {forward_backward:8.3} ms");
+        println!("  fused rollout_mse forward  {fused_forward:8.3} ms");
+        println!("  fused rollout_mse fwd+bwd  {fused_forward_backward:8.3} ms");
         println!("  step-wise forward          {stepwise:8.3} ms");
     }
     Ok(())

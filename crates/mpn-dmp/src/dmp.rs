@@ -2,9 +2,10 @@
 
 use candle_core::{DType, Device, Tensor};
 
+use crate::fused::RolloutMse;
 use crate::kernel::ApplyOperator;
 use crate::operator::Operators;
-use crate::{DmpConfig, DmpError, Result};
+use crate::{trajectory_mse, DmpConfig, DmpError, Result};
 
 /// Batched DMP parameters: start `y0` (B, D), goal `goal` (B, D), weights (B, D, K).
 ///
@@ -228,6 +229,60 @@ impl Dmp {
             positions: self.apply(&inputs, &self.position_op, &self.position_op_t, b)?,
             velocities: Some(self.apply(&inputs, &self.velocity_op, &self.velocity_op_t, b)?),
         })
+    }
+
+    /// The weighted trajectory MSE of the rollout against `target` (B, T, D), fused into one
+    /// differentiable op: equal (to float rounding) to
+    /// `trajectory_mse(&self.rollout(p)?, target, dof_weights)`, i.e. the mean over all
+    /// B·T·D elements of `w_d (y − target)²` (`dof_weights`: one weight per DOF, `None` =
+    /// all ones), returned as a scalar (rank-0) tensor.
+    ///
+    /// Differentiable with respect to `y0`, `goal` and `weights`; `target` is a constant.
+    /// On the CPU the backward pass computes the input gradients directly as `Aᵀ r` (A the
+    /// rollout operator, r the weighted residual; see the crate docs), so the trajectory
+    /// never enters the autograd graph. On other devices it falls back to the unfused
+    /// [`Dmp::rollout`] + [`trajectory_mse`] (plain tensor ops, same values).
+    pub fn rollout_mse(
+        &self,
+        p: &DmpParams,
+        target: &Tensor,
+        dof_weights: Option<&[f64]>,
+    ) -> Result<Tensor> {
+        let b = self.check(p)?;
+        let (t, d, k) = (self.cfg.steps, self.cfg.dofs, self.cfg.basis);
+        if target.dims() != [b, t, d] {
+            return Err(DmpError::Shape {
+                what: "target",
+                expected: format!("(B, T, D) = ({b}, {t}, {d})"),
+                got: target.dims().to_vec(),
+            });
+        }
+        let dof_weights = match dof_weights {
+            Some(w) if w.len() != d => {
+                return Err(DmpError::Shape {
+                    what: "dof_weights",
+                    expected: format!("one weight per DOF ({d})"),
+                    got: vec![w.len()],
+                })
+            }
+            Some(w) => w.to_vec(),
+            None => vec![1.0; d],
+        };
+        if !p.y0.device().is_cpu() {
+            return trajectory_mse(&self.rollout(p)?, target, Some(&dof_weights));
+        }
+        let op = RolloutMse {
+            op_t: self.position_op_t.clone(),
+            target: target.detach().to_dtype(self.dtype)?.contiguous()?,
+            dof_weights,
+            batch: b,
+            dofs: d,
+            basis: k,
+            residual: Default::default(),
+        };
+        Ok(p.y0
+            .contiguous()?
+            .apply_op3(&p.goal.contiguous()?, &p.weights.contiguous()?, op)?)
     }
 
     /// Integrates step by step (semi-implicit Euler, see the crate docs) with candle tensor

@@ -3,6 +3,7 @@
 mod config;
 mod dmp;
 mod error;
+mod fused;
 mod kernel;
 mod loss;
 mod operator;

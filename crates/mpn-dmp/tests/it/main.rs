@@ -1,6 +1,7 @@
 //! Integration tests of the public `mpn-dmp` API.
 
 mod bad_input;
+mod fused;
 mod gradients;
 mod loss;
 mod properties;
