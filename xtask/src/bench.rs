@@ -11,11 +11,11 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
-use mpn_dmp::{trajectory_mse, Dmp, DmpConfig, DmpParams};
+use mpn_dmp::{Dmp, DmpConfig, DmpParams};
 use mpn_train::dataset::{generate_episode, DataPreset};
 use mpn_train::eval::{evaluate, EvalCondition, EvalOptions};
 use mpn_train::model::{Mpn, MpnInput, DOFS};
-use mpn_train::train::{save_weights, RunConfig};
+use mpn_train::train::{save_weights, Batch, RunConfig};
 use mpn_train::vocab::Language;
 use rayon::prelude::*;
 
@@ -93,9 +93,13 @@ pub fn run(a: Args) -> Result<()> {
     );
     let target = Tensor::zeros((256, 400, 7), DType::F32, &dev)?;
     let dmp_forward_ms = median_ms(a.runs, || Ok(dmp.rollout(&p).map(|_| ())?))?;
+    // Loss forward and the gradients of y0, g and w, through the fused rollout + MSE op
+    // (what training uses).
     let dmp_forward_backward_ms = median_ms(a.runs, || {
-        let y = dmp.rollout(&p)?;
-        trajectory_mse(&y, &target, None)?.backward()?;
+        let grads = dmp.rollout_mse(&p, &target, None)?.backward()?;
+        for v in [&y0, &g, &wts] {
+            anyhow::ensure!(grads.get(v.as_tensor()).is_some(), "missing a DMP gradient");
+        }
         Ok(())
     })?;
 
@@ -126,15 +130,20 @@ pub fn run(a: Args) -> Result<()> {
     )?;
     let b = cfg.train.batch_size;
     let (h, w) = (cfg.model.vision.image_height, cfg.model.vision.image_width);
-    let input = MpnInput {
-        images: Tensor::randn(0f32, 1.0, (b, 3, h, w), &dev)?,
-        tokens: Tensor::ones((b, cfg.model.language.sentence_len), DType::U32, &dev)?,
-        start: Tensor::randn(0f32, 1.0, (b, DOFS), &dev)?,
-    };
     let demo = Tensor::randn(0f32, 1.0, (b, cfg.model.dmp.steps, DOFS), &dev)?;
+    let batch = Batch {
+        input: MpnInput {
+            images: Tensor::randn(0f32, 1.0, (b, 3, h, w), &dev)?,
+            tokens: Tensor::ones((b, cfg.model.language.sentence_len), DType::U32, &dev)?,
+            start: demo.narrow(1, 0, 1)?.squeeze(1)?.contiguous()?,
+        },
+        target: demo,
+    };
+    // The training loss (fused trajectory term + goal term) and its backward pass.
     let step_ms = median_ms(a.runs.min(10), || {
-        let out = model.forward_t(&input, true)?;
-        trajectory_mse(&out.trajectory, &demo, None)?.backward()?;
+        mpn_train::train::loss(&model, &batch, &cfg.train, true)?
+            .total
+            .backward()?;
         Ok(())
     })?;
     let train_samples_per_s = b as f64 / (step_ms / 1e3);

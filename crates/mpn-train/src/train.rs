@@ -255,12 +255,30 @@ pub struct LossTerms {
 }
 
 /// Forward pass and loss.
+///
+/// The trajectory term goes through [`mpn_dmp::Dmp::rollout_mse`], the fused rollout +
+/// trajectory MSE (one autograd node, gradients of the DMP inputs computed directly); it
+/// equals `trajectory_mse(forward_t(..).trajectory, target)` to float rounding (see the
+/// `fused_loss_matches_the_unfused_rollout` test).
 pub fn loss(model: &Mpn, batch: &Batch, p: &TrainParams, train: bool) -> Result<LossTerms> {
-    let out = model.forward_t(&batch.input, train)?;
-    let traj = mpn_dmp::trajectory_mse(&out.trajectory, &batch.target, Some(&p.dof_weights))?;
+    let (weights, goal_pred) = model.params_t(&batch.input, train)?;
+    let params = mpn_dmp::DmpParams::new(batch.input.start.clone(), goal_pred.clone(), weights);
+    let traj = model
+        .dmp()
+        .rollout_mse(&params, &batch.target, Some(&p.dof_weights))?;
+    goal_and_total(traj, &goal_pred, batch, p)
+}
+
+/// Adds the goal term to a trajectory term.
+fn goal_and_total(
+    traj: Tensor,
+    goal_pred: &Tensor,
+    batch: &Batch,
+    p: &TrainParams,
+) -> Result<LossTerms> {
     let t = batch.target.dims()[1];
     let last = batch.target.narrow(1, t - 1, 1)?.squeeze(1)?;
-    let goal = mpn_dmp::trajectory_mse(&out.goal, &last, Some(&p.dof_weights))?;
+    let goal = mpn_dmp::trajectory_mse(goal_pred, &last, Some(&p.dof_weights))?;
     let total = (&traj + (&goal * p.goal_loss_weight)?)?;
     Ok(LossTerms {
         trajectory: traj.to_scalar::<f32>()? as f64,
@@ -758,4 +776,108 @@ pub fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>> {
                 .map_err(|e| TrainError::format(path, format!("line {}", i + 1), e.to_string()))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vocab::Language;
+
+    /// The unfused reference: full forward pass, then the trajectory MSE.
+    fn unfused_loss(model: &Mpn, batch: &Batch, p: &TrainParams) -> Result<LossTerms> {
+        let out = model.forward_t(&batch.input, true)?;
+        let traj = mpn_dmp::trajectory_mse(&out.trajectory, &batch.target, Some(&p.dof_weights))?;
+        goal_and_total(traj, &out.goal, batch, p)
+    }
+
+    #[test]
+    fn fused_loss_matches_the_unfused_rollout() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/configs/tiny.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut cfg = RunConfig::from_toml(&text, &path, &[]).unwrap();
+        // Unequal DOF weights, so a mix-up of the DOF axis cannot go unnoticed.
+        cfg.train.dof_weights = [1.0, 0.5, 2.0, 1.5, 0.25, 1.0, 3.0];
+        let dev = Device::Cpu;
+        let language = Language::load(&cfg.language).unwrap();
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+        let model = Mpn::new(&cfg.model, language.embeddings().unwrap(), vb).unwrap();
+        seed_init(&vm, 3).unwrap();
+        let (b, v) = (5, &cfg.model.vision);
+        let t = cfg.model.dmp.steps;
+        // Deterministic pseudo-random values in [-1, 1).
+        let noise = |n: usize, seed: u32| -> Vec<f32> {
+            (0..n as u32)
+                .map(|i| {
+                    let h = (i ^ seed).wrapping_mul(0x9E37_79B9).rotate_left(13);
+                    (h.wrapping_mul(0x85EB_CA6B) >> 8) as f32 / (1u32 << 23) as f32 - 1.0
+                })
+                .collect()
+        };
+        let target = Tensor::from_vec(noise(b * t * DOFS, 1), (b, t, DOFS), &dev).unwrap();
+        let batch = Batch {
+            input: MpnInput {
+                images: Tensor::from_vec(
+                    noise(b * 3 * v.image_height * v.image_width, 2),
+                    (b, 3, v.image_height, v.image_width),
+                    &dev,
+                )
+                .unwrap(),
+                tokens: Tensor::ones((b, cfg.model.language.sentence_len), DType::U32, &dev)
+                    .unwrap(),
+                start: target.narrow(1, 0, 1).unwrap().squeeze(1).unwrap(),
+            },
+            target,
+        };
+        // Same dropout masks for both passes.
+        model.reseed(11);
+        let fused = loss(&model, &batch, &cfg.train, true).unwrap();
+        model.reseed(11);
+        let plain = unfused_loss(&model, &batch, &cfg.train).unwrap();
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * b.abs().max(1e-3);
+        assert!(fused.trajectory > 0.0);
+        assert!(
+            close(fused.trajectory, plain.trajectory),
+            "trajectory loss {} (fused) vs {} (unfused)",
+            fused.trajectory,
+            plain.trajectory
+        );
+        assert_eq!(fused.goal, plain.goal);
+        let (gf, gp) = (
+            fused.total.backward().unwrap(),
+            plain.total.backward().unwrap(),
+        );
+        let vars = named_vars(&vm);
+        assert!(!vars.is_empty());
+        for (name, var) in vars {
+            let (a, b) = match (gf.get(var.as_tensor()), gp.get(var.as_tensor())) {
+                (Some(a), Some(b)) => (a, b),
+                (None, None) => continue,
+                (a, b) => panic!(
+                    "{name}: gradient present fused {} unfused {}",
+                    a.is_some(),
+                    b.is_some()
+                ),
+            };
+            let diff = (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            let scale = b
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(
+                diff <= 1e-4 * scale.max(1e-6),
+                "{name}: max gradient difference {diff} (scale {scale})"
+            );
+        }
+    }
 }
