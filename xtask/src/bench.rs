@@ -19,6 +19,7 @@ use mpn_train::train::{save_weights, Batch, RunConfig};
 use mpn_train::vocab::Language;
 use rayon::prelude::*;
 
+use crate::device::DeviceArg;
 use crate::train::workspace_root;
 
 /// Arguments of `bench`.
@@ -30,16 +31,29 @@ pub struct Args {
     /// Timed repetitions per micro-benchmark (medians are reported).
     #[arg(long, default_value_t = 20)]
     runs: usize,
+    /// Tensor device of the DMP, matmul, training-step and evaluation benchmarks (data
+    /// generation and rendering are CPU-only). Timings on CUDA synchronize the device.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    device: DeviceArg,
+    /// Override a paper-preset config field, KEY=VALUE (repeatable), e.g.
+    /// `train.batch_size=8` or `model.vision.image_height=64` (the camera of data
+    /// generation, rendering and evaluation follows the model's image size).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
 }
 
-fn median_ms(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+/// Median wall time of `f` in ms; waits for `dev` (a no-op on the CPU) so asynchronous
+/// GPU work is counted.
+fn median_ms(dev: &Device, runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     for _ in 0..3 {
         f()?;
     }
+    dev.synchronize()?;
     let mut t = Vec::with_capacity(runs);
     for _ in 0..runs.max(1) {
         let s = Instant::now();
         f()?;
+        dev.synchronize()?;
         t.push(s.elapsed().as_secs_f64() * 1e3);
     }
     t.sort_by(f64::total_cmp);
@@ -72,13 +86,13 @@ fn model_flops(cfg: &RunConfig, b: usize) -> f64 {
 
 /// Runs `bench`.
 pub fn run(a: Args) -> Result<()> {
-    let dev = Device::Cpu;
+    let dev = a.device.open()?;
     let threads = rayon::current_num_threads();
     let root = workspace_root();
     let cfg_path = root.join("assets/configs/paper.toml");
     let text = std::fs::read_to_string(&cfg_path)
         .with_context(|| format!("cannot read {}", cfg_path.display()))?;
-    let mut cfg = RunConfig::from_toml(&text, &cfg_path, &[])?;
+    let mut cfg = RunConfig::from_toml(&text, &cfg_path, &a.set)?;
 
     // DMP.
     let mut dmp = Dmp::new(DmpConfig::new(7, 25, 400, 1.0 / 400.0), &dev, DType::F32)?;
@@ -92,10 +106,10 @@ pub fn run(a: Args) -> Result<()> {
         wts.as_tensor().clone(),
     );
     let target = Tensor::zeros((256, 400, 7), DType::F32, &dev)?;
-    let dmp_forward_ms = median_ms(a.runs, || Ok(dmp.rollout(&p).map(|_| ())?))?;
+    let dmp_forward_ms = median_ms(&dev, a.runs, || Ok(dmp.rollout(&p).map(|_| ())?))?;
     // Loss forward and the gradients of y0, g and w, through the fused rollout + MSE op
     // (what training uses).
-    let dmp_forward_backward_ms = median_ms(a.runs, || {
+    let dmp_forward_backward_ms = median_ms(&dev, a.runs, || {
         let grads = dmp.rollout_mse(&p, &target, None)?.backward()?;
         for v in [&y0, &g, &wts] {
             anyhow::ensure!(grads.get(v.as_tensor()).is_some(), "missing a DMP gradient");
@@ -104,7 +118,9 @@ pub fn run(a: Args) -> Result<()> {
     })?;
 
     // Data generation (demonstration + render + sentence) and rendering, paper settings.
-    let data_cfg = DataPreset::paper().config(0);
+    let mut data_cfg = DataPreset::paper().config(0);
+    data_cfg.camera.width = cfg.model.vision.image_width as u32;
+    data_cfg.camera.height = cfg.model.vision.image_height as u32;
     let robot = mpn_sim::Robot::ur5()?;
     let n_demo = 400;
     let t0 = Instant::now();
@@ -115,7 +131,7 @@ pub fn run(a: Args) -> Result<()> {
     let gen_demos_per_s = n_demo as f64 / t0.elapsed().as_secs_f64();
     let scene = mpn_sim::sample_scene(7, &mpn_sim::SceneSpec::default())?;
     let cam = data_cfg.camera.clone();
-    let render_ms = median_ms(a.runs, || {
+    let render_ms = median_ms(&Device::Cpu, a.runs, || {
         std::hint::black_box(mpn_sim::render(&scene, &cam));
         Ok(())
     })?;
@@ -125,7 +141,7 @@ pub fn run(a: Args) -> Result<()> {
     let vm = VarMap::new();
     let model = Mpn::new(
         &cfg.model,
-        language.embeddings()?,
+        language.embeddings()?.to_device(&dev)?,
         VarBuilder::from_varmap(&vm, DType::F32, &dev),
     )?;
     let b = cfg.train.batch_size;
@@ -140,7 +156,7 @@ pub fn run(a: Args) -> Result<()> {
         target: demo,
     };
     // The training loss (fused trajectory term + goal term) and its backward pass.
-    let step_ms = median_ms(a.runs.min(10), || {
+    let step_ms = median_ms(&dev, a.runs.min(10), || {
         mpn_train::train::loss(&model, &batch, &cfg.train, true)?
             .total
             .backward()?;
@@ -151,7 +167,7 @@ pub fn run(a: Args) -> Result<()> {
 
     // Reference matmul.
     let m = Tensor::randn(0f32, 1.0, (1024, 1024), &dev)?;
-    let mm_ms = median_ms(a.runs, || Ok(m.matmul(&m).map(|_| ())?))?;
+    let mm_ms = median_ms(&dev, a.runs, || Ok(m.matmul(&m).map(|_| ())?))?;
     let matmul_gflops = 2.0 * 1024f64.powi(3) / (mm_ms / 1e3) / 1e9;
 
     // Evaluation with an untrained paper-preset MPN (MC passes included).
@@ -161,7 +177,7 @@ pub fn run(a: Args) -> Result<()> {
     cfg.language.fingerprint = Some(language.fingerprint());
     save_weights(&vm, &tmp.join("model.safetensors"))?;
     std::fs::write(tmp.join("config.json"), serde_json::to_string_pretty(&cfg)?)?;
-    let policy = mpn_train::checkpoint::MpnPolicy::load(&tmp)?;
+    let policy = mpn_train::checkpoint::MpnPolicy::load_on(&tmp, &dev)?;
     let opts = EvalOptions {
         episodes: 100,
         mc_samples: 30,

@@ -10,6 +10,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use mpn_train::checkpoint::MpnPolicy;
 use mpn_train::eval::{evaluate, write_report, EvalCondition, EvalOptions, EvalReport};
 
+use crate::device::DeviceArg;
+
 const AFTER_HELP: &str = "\
 Conditions (500 fresh scenes each by default; seeds never meet the training data's):
   color, size, shape  only that feature tells the target apart; the command names only it
@@ -68,6 +70,9 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Tensor device of the model: cpu, or cuda (needs a build with `--features cuda`).
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
 }
 
 fn parse_condition(s: &str) -> std::result::Result<EvalCondition, String> {
@@ -156,8 +161,9 @@ pub(crate) fn resolve_checkpoint(arg: Option<&Path>) -> Result<PathBuf> {
 }
 
 /// Loads the trained policy in `dir`, with a message naming the directory.
-pub(crate) fn load_policy(dir: &Path) -> Result<MpnPolicy> {
-    MpnPolicy::load(dir).with_context(|| {
+pub(crate) fn load_policy(dir: &Path, device: DeviceArg) -> Result<MpnPolicy> {
+    let device = device.open()?;
+    MpnPolicy::load_on(dir, &device).with_context(|| {
         format!(
             "cannot load the checkpoint in {} (its config.json must match its model.safetensors)",
             dir.display()
@@ -237,7 +243,7 @@ pub(crate) fn print_table(r: &EvalReport) {
 pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
     set_threads(args.threads)?;
     let checkpoint = resolve_checkpoint(args.checkpoint.as_deref())?;
-    let policy = load_policy(&checkpoint)?;
+    let policy = load_policy(&checkpoint, args.device)?;
     let opts = EvalOptions {
         checkpoint: checkpoint.display().to_string(),
         episodes: args.episodes,

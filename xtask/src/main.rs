@@ -6,6 +6,7 @@
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod device;
 mod eval;
 mod gen_data;
 mod pipeline;

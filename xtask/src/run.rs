@@ -8,6 +8,7 @@ use mpn_train::eval::{
     rollout_gif, run_command, scene_figure, trajectory_figure, SceneInfo, SceneMarks,
 };
 
+use crate::device::DeviceArg;
 use crate::eval::{load_policy, resolve_checkpoint, set_threads};
 use crate::scene::{print_bowls, spec};
 
@@ -55,6 +56,9 @@ pub struct Args {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Tensor device of the model: cpu, or cuda (needs a build with `--features cuda`).
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
 }
 
 /// Runs `run`.
@@ -63,7 +67,7 @@ pub fn run(args: Args) -> Result<()> {
     let scene = sample_scene(args.seed, &spec(args.bowls))
         .with_context(|| format!("cannot sample a scene from seed {}", args.seed))?;
     let checkpoint = resolve_checkpoint(args.checkpoint.as_deref())?;
-    let policy = load_policy(&checkpoint)?;
+    let policy = load_policy(&checkpoint, args.device)?;
     let camera: CameraConfig = policy.camera().clone();
     let robot = Robot::ur5()?;
     let out = run_command(

@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use mpn_train::train::{train, RunConfig, TrainOptions};
+use mpn_train::train::{train_on, RunConfig, TrainOptions};
+
+use crate::device::DeviceArg;
 
 const AFTER_HELP: &str = "\
 Presets live in assets/configs/{tiny,quick,paper}.toml; every field can be overridden with
@@ -51,6 +53,9 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Tensor device of the model: cpu, or cuda (needs a build with `--features cuda`).
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
 }
 
 /// The workspace root (for default asset, data and run paths).
@@ -115,6 +120,7 @@ pub fn ensure_dataset(preset: &str, dir: &Path, quiet: bool) -> Result<()> {
 /// Runs `train`; returns the run directory.
 pub fn run_train(args: Args) -> Result<PathBuf> {
     set_threads(args.threads)?;
+    let device = args.device.open()?;
     let cfg = load_config(&args)?;
     let data = match &args.data {
         Some(d) => d.clone(),
@@ -147,7 +153,7 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
         loaded.validation.len(),
         out.display()
     );
-    let summary = train(
+    let summary = train_on(
         &cfg,
         &loaded.train,
         &loaded.validation,
@@ -160,6 +166,7 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
             on_step: None,
             max_epochs_now: None,
         },
+        &device,
     )?;
     println!("{}", serde_json::to_string(&summary)?);
     if let Some(why) = &summary.stopped_early {

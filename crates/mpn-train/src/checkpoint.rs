@@ -22,13 +22,19 @@ pub struct MpnPolicy {
     model: Mpn,
     language: Language,
     dir: PathBuf,
+    device: Device,
     _vars: VarMap,
 }
 
 impl MpnPolicy {
-    /// Loads `dir/config.json` and `dir/model.safetensors`. Errors name the file and, for
-    /// weights that do not fit the config, the tensor.
+    /// Loads `dir/config.json` and `dir/model.safetensors` onto the CPU. Errors name the
+    /// file and, for weights that do not fit the config, the tensor.
     pub fn load(dir: &Path) -> Result<Self> {
+        Self::load_on(dir, &Device::Cpu)
+    }
+
+    /// [`MpnPolicy::load`] with the network on `device`.
+    pub fn load_on(dir: &Path, device: &Device) -> Result<Self> {
         let config_path = dir.join("config.json");
         if !config_path.exists() {
             return Err(TrainError::Io {
@@ -43,14 +49,15 @@ impl MpnPolicy {
         cfg.validate(&config_path)?;
         let language = Language::load(&cfg.language)?;
         let vars = VarMap::new();
-        let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
-        let model = Mpn::new(&cfg.model, language.embeddings()?, vb)?;
+        let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
+        let model = Mpn::new(&cfg.model, language.embeddings()?.to_device(device)?, vb)?;
         load_weights(&vars, &dir.join("model.safetensors"))?;
         Ok(Self {
             cfg,
             model,
             language,
             dir: dir.to_path_buf(),
+            device: device.clone(),
             _vars: vars,
         })
     }
@@ -78,7 +85,7 @@ impl MpnPolicy {
     /// Builds the network input for a batch of observations; also returns each sentence's
     /// unknown words.
     pub fn input(&self, obs: &[Observation<'_>]) -> Result<(MpnInput, Vec<Vec<String>>)> {
-        let dev = Device::Cpu;
+        let dev = self.device.clone();
         let (h, w) = self.image_size();
         for (i, o) in obs.iter().enumerate() {
             if o.image.len() != h * w * 3 {

@@ -465,13 +465,26 @@ pub struct TrainOptions<'a> {
     pub max_epochs_now: Option<usize>,
 }
 
-/// Trains (or resumes) a run.
+/// Trains (or resumes) a run on the CPU.
 pub fn train(
     cfg: &RunConfig,
     train_split: &SplitData,
     val_split: &SplitData,
     data: Option<DataRef>,
+    opts: TrainOptions<'_>,
+) -> Result<TrainSummary> {
+    train_on(cfg, train_split, val_split, data, opts, &Device::Cpu)
+}
+
+/// Trains (or resumes) a run with the model, optimizer state and batches on `device`.
+/// Checkpoints are device-independent: a run trained on one device resumes on another.
+pub fn train_on(
+    cfg: &RunConfig,
+    train_split: &SplitData,
+    val_split: &SplitData,
+    data: Option<DataRef>,
     mut opts: TrainOptions<'_>,
+    device: &Device,
 ) -> Result<TrainSummary> {
     if train_split.is_empty() || val_split.is_empty() {
         return Err(TrainError::InvalidArgument {
@@ -483,7 +496,7 @@ pub fn train(
             ),
         });
     }
-    let dev = Device::Cpu;
+    let dev = device.clone();
     let dir = RunDir {
         root: opts.out.to_path_buf(),
     };
@@ -527,7 +540,7 @@ pub fn train(
     // Model and optimizer, seeded.
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
-    let model = Mpn::new(&cfg.model, opts.embeddings.clone(), vb)?;
+    let model = Mpn::new(&cfg.model, opts.embeddings.to_device(&dev)?, vb)?;
     seed_init(&vm, p.seed)?;
     let vars = named_vars(&vm);
     let mut opt = AdamW::new(&vars, p.adamw.clone())?;
