@@ -148,7 +148,12 @@ fuzz_target!(|data: &[u8]| {
         let all = d.all();
         let cfg = d.config().clone();
         for i in 0..d.len() {
-            let _ = (all.image(i), all.trajectory(i), all.condition(i), all.kinds(i));
+            let _ = (
+                all.image(i),
+                all.trajectory(i),
+                all.condition(i),
+                all.kinds(i),
+            );
             let _ = all.scene(i, &cfg);
         }
         let _ = d.split(mpn_train::dataset::DataSplit::Validation);

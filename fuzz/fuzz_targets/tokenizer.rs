@@ -47,7 +47,9 @@ fn check(e: &Encoding, sentence_len: usize, vocab_size: Option<usize>) {
     assert_eq!(e.ids.len(), sentence_len, "ids are padded/truncated to l_s");
     assert!(e.n_tokens <= sentence_len);
     assert!(
-        e.ids[e.n_tokens..].iter().all(|&id| id == Tokenizer::PAD_ID),
+        e.ids[e.n_tokens..]
+            .iter()
+            .all(|&id| id == Tokenizer::PAD_ID),
         "only <pad> after the real tokens: {e:?}"
     );
     assert!(!e.truncated || e.n_tokens == sentence_len);

@@ -90,21 +90,24 @@ pub struct SplitCounts {
 impl SplitCounts {
     /// Counts one episode with condition code `c` (0..=3).
     pub fn add(&mut self, c: u8) {
-        self.total += 1;
-        match c {
-            0 => self.none += 1,
-            1 => self.color += 1,
-            2 => self.size += 1,
-            _ => self.shape += 1,
-        }
+        let one = SplitCounts {
+            total: 1,
+            none: (c == 0).into(),
+            color: (c == 1).into(),
+            size: (c == 2).into(),
+            shape: (c > 2).into(),
+        };
+        self.merge(&one);
     }
 
+    /// Saturating: a manifest's per-shard counts may hold any `usize`, and a saturated sum
+    /// never matches the counts the reader finds in the shards.
     fn merge(&mut self, o: &SplitCounts) {
-        self.total += o.total;
-        self.none += o.none;
-        self.color += o.color;
-        self.size += o.size;
-        self.shape += o.shape;
+        self.total = self.total.saturating_add(o.total);
+        self.none = self.none.saturating_add(o.none);
+        self.color = self.color.saturating_add(o.color);
+        self.size = self.size.saturating_add(o.size);
+        self.shape = self.shape.saturating_add(o.shape);
     }
 }
 
@@ -222,7 +225,8 @@ pub(crate) fn build_manifest(cfg: &DatasetConfig, shards: Vec<ShardEntry>) -> Ma
     let mut resampled = 0;
     for s in &shards {
         counts.merge(&s.counts);
-        resampled += s.resampled;
+        // Saturating, like the counts: the entries may come from a hostile manifest.
+        resampled = s.resampled.saturating_add(resampled);
     }
     Manifest {
         format: FORMAT.to_string(),

@@ -193,9 +193,10 @@ impl DataPreset {
         }
     }
 
-    /// Train + validation episodes.
+    /// Train + validation episodes (saturating: counts read from a file may be anything,
+    /// and [`DatasetConfig::validate`] rejects a sum this large).
     pub fn episodes(&self) -> usize {
-        self.train_episodes + self.validation_episodes
+        self.train_episodes.saturating_add(self.validation_episodes)
     }
 
     /// The same recipe with `total` episodes, `validation` of them for validation
@@ -269,9 +270,10 @@ pub struct DatasetConfig {
 }
 
 impl DatasetConfig {
-    /// Train + validation episodes.
+    /// Train + validation episodes (saturating: counts read from a file may be anything,
+    /// and [`DatasetConfig::validate`] rejects a sum this large).
     pub fn episodes(&self) -> usize {
-        self.train_episodes + self.validation_episodes
+        self.train_episodes.saturating_add(self.validation_episodes)
     }
 
     /// Number of shards.
