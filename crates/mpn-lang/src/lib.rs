@@ -82,4 +82,6 @@ mod tokenizer;
 pub use encoder::{Activation, NgramCnn, NgramCnnConfig, SentenceEncoder};
 pub use error::{Error, Result};
 pub use glove::{Glove, GloveSource, SUBSET_TENSOR, SUBSET_VECTORS, SUBSET_VOCAB};
-pub use tokenizer::{Encoding, Tokenizer, TokenizerConfig, UnkVector, MAX_SENTENCE_BYTES};
+pub use tokenizer::{
+    Encoding, Tokenizer, TokenizerConfig, UnkVector, MAX_SENTENCE_BYTES, MAX_SENTENCE_LEN,
+};

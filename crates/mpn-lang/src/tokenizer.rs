@@ -18,6 +18,11 @@ use tokenizers::{
 /// (instructions are a few dozen bytes; this only bounds the tokenizer's memory).
 pub const MAX_SENTENCE_BYTES: usize = 1 << 20;
 
+/// Largest accepted [`TokenizerConfig::sentence_len`]: every encoding allocates exactly
+/// `sentence_len` ids, so a setting read from a hostile `config.json` must not ask for
+/// terabytes (instructions are about 15 tokens).
+pub const MAX_SENTENCE_LEN: usize = 1 << 16;
+
 /// The vector given to `<unk>` (unknown words) in the embedding matrix.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -99,12 +104,13 @@ impl Tokenizer {
     /// Id of [`Self::UNK`].
     pub const UNK_ID: u32 = 1;
 
-    /// Builds the tokenizer over `glove`'s vocabulary.
+    /// Builds the tokenizer over `glove`'s vocabulary. Errors: `sentence_len` outside
+    /// `1..=`[`MAX_SENTENCE_LEN`] ([`Error::InvalidConfig`]).
     pub fn new(glove: &Glove, cfg: &TokenizerConfig) -> Result<Self> {
-        if cfg.sentence_len == 0 {
+        if cfg.sentence_len == 0 || cfg.sentence_len > MAX_SENTENCE_LEN {
             return Err(Error::InvalidConfig {
                 field: "sentence_len",
-                reason: "must be positive".into(),
+                reason: format!("{} must be in 1..={MAX_SENTENCE_LEN}", cfg.sentence_len),
             });
         }
         let mut vocab: Vec<String> = vec![Self::PAD.into(), Self::UNK.into()];

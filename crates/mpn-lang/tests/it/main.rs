@@ -1,6 +1,7 @@
 //! Integration tests of `mpn-lang`, on the shipped GloVe subset.
 
 mod encoder;
+mod fuzz_regressions;
 mod glove;
 mod tokenizer;
 
