@@ -142,12 +142,90 @@ pub struct MpnConfig {
     pub weight_scale: f64,
 }
 
+/// Largest accepted size of any single dimension in an [`MpnConfig`].
+pub const MAX_DIM: usize = 1 << 16;
+/// Largest accepted number of trainable parameters (1 GiB of f32 weights).
+pub const MAX_PARAMETERS: u64 = 1 << 28;
+
 impl MpnConfig {
-    /// Checks cross-field consistency, naming the first bad field.
+    /// Trainable parameters (weights + biases) this configuration builds, as f64 so that
+    /// no product of sizes can overflow.
+    pub fn parameter_count(&self) -> f64 {
+        let f = |n: usize| n as f64;
+        let l = &self.language;
+        let v = &self.vision;
+        let language = l
+            .widths
+            .iter()
+            .map(|&w| f(l.filters) * (f(w) * f(l.embedding_dim) + 1.0))
+            .sum::<f64>()
+            + (f(l.filters) * f(l.widths.len()) + 1.0) * f(l.out_dim);
+        let mut vision = 0.0;
+        let mut c_in = f(v.image_channels) + if v.sentence_channel { 1.0 } else { 0.0 };
+        if v.sentence_channel {
+            vision += (f(v.sentence_dim) + 1.0) * f(v.image_height) * f(v.image_width);
+        }
+        let (mut h, mut w) = (f(v.image_height), f(v.image_width));
+        for &c in &v.channels {
+            let c = f(c);
+            vision += c * (c_in * 9.0 + 1.0) + c * (c * 9.0 + 1.0) + c * (c_in + 1.0);
+            if v.film {
+                vision += 2.0 * c * (f(v.sentence_dim) + 1.0);
+            }
+            c_in = c;
+            h = (h / 2.0).ceil();
+            w = (w / 2.0).ceil();
+        }
+        let pooled = match v.pooling {
+            mpn_vision::Pooling::Flatten => c_in * h * w,
+            mpn_vision::Pooling::GlobalAvg => c_in,
+            mpn_vision::Pooling::SpatialSoftmax => 3.0 * c_in,
+        };
+        vision += (pooled + 1.0) * f(v.out_dim);
+        let k = f(self.dmp.basis);
+        let heads = (f(self.hidden) + 1.0) * f(self.head_hidden) * 2.0
+            + (f(self.head_hidden) + 1.0) * (f(DOFS) * k + f(DOFS));
+        let shared = (f(v.out_dim) + 1.0) * f(self.hidden);
+        language + vision + shared + heads
+    }
+
+    /// Checks sizes and cross-field consistency, naming the first bad field.
     pub fn validate(&self) -> Result<()> {
         let bad = |what: &'static str, message: String| {
             Err(TrainError::InvalidArgument { what, message })
         };
+        // Sizes first: a hostile config.json must be an error, not a terabyte allocation.
+        let l = &self.language;
+        let v = &self.vision;
+        let mut fields = vec![
+            ("hidden", self.hidden),
+            ("head_hidden", self.head_hidden),
+            ("dmp.basis", self.dmp.basis),
+            ("language.embedding_dim", l.embedding_dim),
+            ("language.filters", l.filters),
+            ("language.out_dim", l.out_dim),
+            ("vision.image_height", v.image_height),
+            ("vision.image_width", v.image_width),
+            ("vision.image_channels", v.image_channels),
+            ("vision.sentence_dim", v.sentence_dim),
+            ("vision.out_dim", v.out_dim),
+        ];
+        fields.extend(l.widths.iter().map(|&w| ("language.widths", w)));
+        fields.extend(v.channels.iter().map(|&c| ("vision.channels", c)));
+        for (what, n) in fields {
+            if n > MAX_DIM {
+                return bad(what, format!("{n} exceeds the limit of {MAX_DIM}"));
+            }
+        }
+        let params = self.parameter_count();
+        if params > MAX_PARAMETERS as f64 {
+            return bad(
+                "model",
+                format!(
+                    "the configuration has ≈ {params:.3e} parameters, more than the limit of {MAX_PARAMETERS}"
+                ),
+            );
+        }
         if self.vision.sentence_dim != self.language.out_dim {
             return bad(
                 "vision.sentence_dim",

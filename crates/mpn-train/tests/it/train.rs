@@ -228,3 +228,63 @@ fn corrupt_checkpoints_are_rejected_with_the_file_named() {
     let e = MpnPolicy::load(&out).err().unwrap().to_string();
     assert!(e.contains("config.json"), "{e}");
 }
+
+#[test]
+fn parameter_count_matches_the_built_model_and_bounds_hostile_sizes() {
+    use candle_core::{DType, Device, Tensor};
+    use candle_nn::{VarBuilder, VarMap};
+    use mpn_train::model::Mpn;
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/configs/paper.toml");
+    let paper_text = std::fs::read_to_string(&paper).unwrap();
+    let variants: [&[&str]; 4] = [
+        &[],
+        &["model.vision.sentence_channel=false"],
+        &[
+            "model.vision.pooling=\"flatten\"",
+            "model.vision.film=false",
+        ],
+        &["model.vision.pooling=\"global_avg\"", "model.dmp.basis=10"],
+    ];
+    for overrides in variants {
+        let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        for (text, path) in [
+            (
+                std::fs::read_to_string(config_path()).unwrap(),
+                config_path(),
+            ),
+            (paper_text.clone(), paper.clone()),
+        ] {
+            let cfg = RunConfig::from_toml(&text, &path, &o).unwrap().model;
+            let vm = VarMap::new();
+            let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+            let emb =
+                Tensor::zeros((10, cfg.language.embedding_dim), DType::F32, &Device::Cpu).unwrap();
+            Mpn::new(&cfg, emb, vb).unwrap();
+            let built: usize = vm.all_vars().iter().map(|v| v.elem_count()).sum();
+            assert_eq!(
+                cfg.parameter_count(),
+                built as f64,
+                "{path:?} {overrides:?}"
+            );
+        }
+    }
+    // A config.json asking for terabytes is an error naming the field, before allocating.
+    for (field, value) in [
+        ("model.hidden", "100000000000"),
+        ("model.head_hidden", "100000000000"),
+        ("model.dmp.basis", "100000000"),
+        ("model.vision.channels", "[16, 32, 100000000]"),
+        ("model.language.filters", "100000000"),
+    ] {
+        let e = config(&[&format!("{field}={value}")])
+            .unwrap_err()
+            .to_string();
+        let leaf = field.trim_start_matches("model.");
+        assert!(e.contains(leaf) && e.contains("limit"), "{field}: {e}");
+    }
+    // Within the per-field limit but too many parameters in total.
+    let e = config(&["model.hidden=60000", "model.head_hidden=60000"])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("parameters"), "{e}");
+}
