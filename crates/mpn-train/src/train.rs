@@ -598,13 +598,16 @@ pub fn train_on(
         ));
         let (mut sum, mut sum_traj, mut count) = (0.0, 0.0, 0usize);
         for chunk in order.chunks(p.batch_size) {
-            // Dropout masks come from candle's RNG: reseed per step so a resumed run draws
-            // exactly what the uninterrupted run would have.
-            dev.set_seed(
-                p.seed
-                    .wrapping_add(state.step.wrapping_mul(0x2545_F491_4F6C_DD1D)),
-            )
-            .ok();
+            // Dropout masks come from the model's seeded RNG (and, for candle's own
+            // dropout on devices that can be seeded, the device RNG): reseed both per step
+            // from (seed, step) so a resumed run draws exactly what the uninterrupted run
+            // would have. (Before this reseed the model RNG ran on from its construction,
+            // so a resumed run restarted the mask stream and differed after the resume.)
+            let step_seed = p
+                .seed
+                .wrapping_add(state.step.wrapping_mul(0x2545_F491_4F6C_DD1D));
+            model.reseed(step_seed);
+            dev.set_seed(step_seed).ok();
             let batch = make_batch(train_split, chunk, &norm, &dev)?;
             let terms = loss(&model, &batch, p, true)?;
             let value = terms.total.to_scalar::<f32>()? as f64;

@@ -85,16 +85,17 @@ fn an_interrupted_and_resumed_run_continues_where_it_stopped() {
         3,
         "one metrics line per epoch, none lost or repeated"
     );
-    // The epoch before the interruption is bit-identical; after the resume the run follows
-    // the uninterrupted one to float rounding (see docs/reliability.md).
-    assert_eq!(a[0]["val_loss"], b[0]["val_loss"]);
+    // Bit-exact: every epoch's losses and the final weights equal the uninterrupted run's.
     for (x, y) in a.iter().zip(&b) {
-        let (x, y) = (
-            x["val_loss"].as_f64().unwrap(),
-            y["val_loss"].as_f64().unwrap(),
-        );
-        assert!((x - y).abs() <= 1e-3 * x.abs(), "val loss {x} vs {y}");
+        for key in ["train_loss", "val_loss", "val_trajectory", "val_goal", "lr"] {
+            assert_eq!(x[key], y[key], "{key} at epoch {}", x["epoch"]);
+        }
     }
+    assert_eq!(
+        std::fs::read(straight.join("model.safetensors")).unwrap(),
+        std::fs::read(sliced.join("model.safetensors")).unwrap(),
+        "the resumed run's weights are byte-identical to the uninterrupted run's"
+    );
     MpnPolicy::load(&sliced).unwrap();
 }
 
