@@ -27,7 +27,9 @@ run() { # name data epochs [--set overrides...]
     local name=$1 data=$2 ep=$3
     shift 3
     if [ "${#ONLY[@]}" -gt 0 ] && [[ ! " ${ONLY[*]} " =~ " $name " ]]; then return; fi
-    local sets=()
+    # The ablation base is the recipe without e_s/e dropout (paper.toml before it was
+    # shipped with 0.1); a row's own overrides come after and win.
+    local sets=(--set model.sentence_dropout=0.0 --set model.embedding_dropout=0.0)
     for s in "$@"; do sets+=(--set "$s"); done
     if [ ! -f "runs/abl-$name/done" ]; then
         rm -rf "runs/abl-$name"
