@@ -257,17 +257,7 @@ impl Dmp {
                 got: target.dims().to_vec(),
             });
         }
-        let dof_weights = match dof_weights {
-            Some(w) if w.len() != d => {
-                return Err(DmpError::Shape {
-                    what: "dof_weights",
-                    expected: format!("one weight per DOF ({d})"),
-                    got: vec![w.len()],
-                })
-            }
-            Some(w) => w.to_vec(),
-            None => vec![1.0; d],
-        };
+        let dof_weights = crate::loss::dof_weights_or_ones(dof_weights, d)?;
         if !p.y0.device().is_cpu() {
             return trajectory_mse(&self.rollout(p)?, target, Some(&dof_weights));
         }

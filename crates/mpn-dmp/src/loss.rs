@@ -26,17 +26,7 @@ pub fn trajectory_mse(
         });
     }
     let d = pred.dims().last().copied().unwrap_or(1);
-    let weights = match dof_weights {
-        Some(w) if w.len() != d => {
-            return Err(DmpError::Shape {
-                what: "dof_weights",
-                expected: format!("one weight per DOF ({d})"),
-                got: vec![w.len()],
-            })
-        }
-        Some(w) => w.to_vec(),
-        None => vec![1.0; d],
-    };
+    let weights = dof_weights_or_ones(dof_weights, d)?;
     if pred.elem_count() == 0 {
         return Err(DmpError::Shape {
             what: "pred",
@@ -173,5 +163,18 @@ impl CustomOp2 for MseGrad {
             dt => bail!("weighted-mse-grad: unsupported dtype {dt:?}"),
         };
         Ok((out, l1.shape().clone()))
+    }
+}
+
+/// The per-DOF loss weights: `dof_weights` checked to hold one weight per DOF, or all ones.
+pub(crate) fn dof_weights_or_ones(dof_weights: Option<&[f64]>, d: usize) -> Result<Vec<f64>> {
+    match dof_weights {
+        Some(w) if w.len() != d => Err(DmpError::Shape {
+            what: "dof_weights",
+            expected: format!("one weight per DOF ({d})"),
+            got: vec![w.len()],
+        }),
+        Some(w) => Ok(w.to_vec()),
+        None => Ok(vec![1.0; d]),
     }
 }

@@ -14,6 +14,18 @@ fn build(cfg: &ResidualEncoderConfig) -> (VarMap, ResidualEncoder) {
     (vm, enc)
 }
 
+/// Largest absolute element-wise difference of two tensors.
+fn diff(x: &Tensor, y: &Tensor) -> f32 {
+    (x - y)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
+
 fn inputs(cfg: &ResidualEncoderConfig, b: usize) -> (Tensor, Tensor) {
     let dev = Device::Cpu;
     let img = Tensor::randn(
@@ -109,16 +121,6 @@ fn dropout_only_in_training() {
     let (img, s) = inputs(&cfg, 2);
     let a = enc.encode_t(&img, &s, false).unwrap();
     let b = enc.encode_t(&img, &s, false).unwrap();
-    let diff = |x: &Tensor, y: &Tensor| {
-        (x - y)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    };
     assert_eq!(diff(&a, &b), 0.0, "eval must be deterministic");
     let t = enc.encode_t(&img, &s, true).unwrap();
     assert!(diff(&a, &t) > 0.0, "train mode must apply dropout");
@@ -146,16 +148,6 @@ fn the_sentence_changes_the_embedding() {
 fn without_the_sentence_channel_the_sentence_acts_only_through_film() {
     let mut cfg = ResidualEncoderConfig::tiny();
     cfg.sentence_channel = false;
-    let diff = |x: &Tensor, y: &Tensor| {
-        (x - y)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    };
     // No FiLM: no sentence weights at all, and the sentence cannot change the output.
     let (vm, enc) = build(&cfg);
     {
