@@ -154,6 +154,7 @@ pub fn run(a: Args) -> Result<()> {
             start: demo.narrow(1, 0, 1)?.squeeze(1)?.contiguous()?,
         },
         target: demo,
+        invalid: None,
     };
     // The training loss (fused trajectory term + goal term) and its backward pass.
     let step_ms = median_ms(&dev, a.runs.min(10), || {

@@ -55,6 +55,28 @@ pub struct TrainParams {
     pub goal_loss_weight: f64,
     /// Stop when validation loss has not improved for this many epochs (0 = never).
     pub patience: usize,
+    /// Outlier exposure for the MC-dropout uncertainty (0 = off, the paper's training):
+    /// this many episodes of every batch are also fed with a command naming a bowl kind
+    /// absent from their scene ([`SplitData::invalid_tokens`]), twice, with independent
+    /// dropout masks, and [`invalid_spread_hinge`] pushes the two predicted goals apart.
+    /// These rows have no trajectory target and cost `2 ×` this many extra rows per step.
+    #[serde(default)]
+    pub invalid_per_batch: usize,
+    /// Margin of the outlier-exposure hinge: the RMS difference (normalized joint space,
+    /// six joints) that two dropout passes on an invalid command should reach.
+    #[serde(default = "default_invalid_margin")]
+    pub invalid_margin: f64,
+    /// Weight of the outlier-exposure hinge in the total loss.
+    #[serde(default = "default_invalid_weight")]
+    pub invalid_weight: f64,
+}
+
+fn default_invalid_margin() -> f64 {
+    0.5
+}
+
+fn default_invalid_weight() -> f64 {
+    1.0
 }
 
 /// Everything a run directory's `config.json` records.
@@ -137,6 +159,21 @@ impl RunConfig {
         if !(t.goal_loss_weight.is_finite() && t.goal_loss_weight >= 0.0) {
             return bad("train.goal_loss_weight", "must be finite and >= 0".into());
         }
+        if t.invalid_per_batch > t.batch_size {
+            return bad(
+                "train.invalid_per_batch",
+                format!(
+                    "{} must be <= train.batch_size ({})",
+                    t.invalid_per_batch, t.batch_size
+                ),
+            );
+        }
+        if !(t.invalid_margin.is_finite() && t.invalid_margin > 0.0) {
+            return bad("train.invalid_margin", "must be finite and > 0".into());
+        }
+        if !(t.invalid_weight.is_finite() && t.invalid_weight >= 0.0) {
+            return bad("train.invalid_weight", "must be finite and >= 0".into());
+        }
         self.model
             .validate()
             .map_err(|e| TrainError::format(source, "model", e.to_string()))
@@ -186,6 +223,10 @@ pub struct SplitData {
     pub steps: usize,
     /// Token ids, N × l_s.
     pub tokens: Vec<u32>,
+    /// Token ids of one invalid command per episode, N × l_s: a command naming a bowl kind
+    /// absent from the episode's scene (train vocabulary), for outlier exposure
+    /// ([`TrainParams::invalid_per_batch`]). Empty when the split has none.
+    pub invalid_tokens: Vec<u32>,
     /// l_s.
     pub sentence_len: usize,
 }
@@ -208,6 +249,9 @@ pub struct Batch {
     pub input: MpnInput,
     /// Normalized demonstrations (B, T, 7).
     pub target: Tensor,
+    /// Outlier-exposure rows: `2k` inputs, the same `k` scenes with invalid commands
+    /// twice (rows `i` and `k + i` are the same observation), or `None`.
+    pub invalid: Option<MpnInput>,
 }
 
 /// Builds the batch of episodes `idx` from a split.
@@ -241,7 +285,61 @@ pub fn make_batch(
             start,
         },
         target,
+        invalid: None,
     })
+}
+
+/// [`make_batch`] plus outlier-exposure rows for the first `k` episodes of `idx` (see
+/// [`Batch::invalid`]); `k = 0` is `make_batch`. Error when the split has no invalid
+/// commands.
+pub fn make_batch_with_invalid(
+    data: &SplitData,
+    idx: &[usize],
+    k: usize,
+    norm: &JointNorm,
+    dev: &Device,
+) -> Result<Batch> {
+    let mut batch = make_batch(data, idx, norm, dev)?;
+    let k = k.min(idx.len());
+    if k == 0 {
+        return Ok(batch);
+    }
+    let l = data.sentence_len;
+    if data.invalid_tokens.len() != data.len() * l {
+        return Err(TrainError::InvalidArgument {
+            what: "train.invalid_per_batch",
+            message: "the training split has no invalid commands to expose".into(),
+        });
+    }
+    let rows: Vec<usize> = idx[..k].iter().chain(&idx[..k]).copied().collect();
+    let mut tokens = Vec::with_capacity(rows.len() * l);
+    for &i in &rows {
+        tokens.extend_from_slice(&data.invalid_tokens[i * l..(i + 1) * l]);
+    }
+    let pick = Tensor::from_vec(
+        (0..k as u32).chain(0..k as u32).collect::<Vec<u32>>(),
+        2 * k,
+        dev,
+    )?;
+    batch.invalid = Some(MpnInput {
+        images: batch.input.images.index_select(&pick, 0)?,
+        tokens: Tensor::from_vec(tokens, (2 * k, l), dev)?,
+        start: batch.input.start.index_select(&pick, 0)?,
+    });
+    Ok(batch)
+}
+
+/// The outlier-exposure hinge on `2k` predicted goals (normalized space) of `k` invalid
+/// observations seen twice with independent dropout masks (rows `i` and `k + i`):
+/// `mean_i max(0, m² − d_i²)`, `d_i²` the mean squared difference of the six joint goals
+/// between the two passes. Zero once every pair is `m` apart (RMS), so it only asks the
+/// network to be unsure of invalid commands, not how.
+pub fn invalid_spread_hinge(goals: &Tensor, margin: f64) -> Result<Tensor> {
+    let k = goals.dims()[0] / 2;
+    let a = goals.narrow(0, 0, k)?.narrow(1, 0, DOFS - 1)?;
+    let b = goals.narrow(0, k, k)?.narrow(1, 0, DOFS - 1)?;
+    let d2 = (a - b)?.sqr()?.mean(1)?;
+    Ok(d2.neg()?.affine(1.0, margin * margin)?.relu()?.mean_all()?)
 }
 
 /// Loss terms of one batch.
@@ -252,6 +350,8 @@ pub struct LossTerms {
     pub trajectory: f64,
     /// Goal MSE.
     pub goal: f64,
+    /// Outlier-exposure hinge ([`invalid_spread_hinge`], before its weight; 0 without).
+    pub invalid: f64,
 }
 
 /// Forward pass and loss.
@@ -260,13 +360,44 @@ pub struct LossTerms {
 /// trajectory MSE (one autograd node, gradients of the DMP inputs computed directly); it
 /// equals `trajectory_mse(forward_t(..).trajectory, target)` to float rounding (see the
 /// `fused_loss_matches_the_unfused_rollout` test).
+///
+/// With outlier-exposure rows ([`Batch::invalid`]) they go through the same forward pass
+/// (one batch, independent dropout masks per row) and [`invalid_spread_hinge`] ×
+/// `invalid_weight` is added; with `train = false` (validation) they are ignored.
 pub fn loss(model: &Mpn, batch: &Batch, p: &TrainParams, train: bool) -> Result<LossTerms> {
-    let (weights, goal_pred) = model.params_t(&batch.input, train)?;
+    let invalid = batch.invalid.as_ref().filter(|_| train);
+    let (weights, goal_pred, invalid_goals) = match invalid {
+        None => {
+            let (w, g) = model.params_t(&batch.input, train)?;
+            (w, g, None)
+        }
+        Some(inv) => {
+            let b = batch.input.images.dims()[0];
+            let n = inv.images.dims()[0];
+            let all = MpnInput {
+                images: Tensor::cat(&[&batch.input.images, &inv.images], 0)?,
+                tokens: Tensor::cat(&[&batch.input.tokens, &inv.tokens], 0)?,
+                start: Tensor::cat(&[&batch.input.start, &inv.start], 0)?,
+            };
+            let (w, g) = model.params_t(&all, train)?;
+            (
+                w.narrow(0, 0, b)?.contiguous()?,
+                g.narrow(0, 0, b)?.contiguous()?,
+                Some(g.narrow(0, b, n)?),
+            )
+        }
+    };
     let params = mpn_dmp::DmpParams::new(batch.input.start.clone(), goal_pred.clone(), weights);
     let traj = model
         .dmp()
         .rollout_mse(&params, &batch.target, Some(&p.dof_weights))?;
-    goal_and_total(traj, &goal_pred, batch, p)
+    let mut terms = goal_and_total(traj, &goal_pred, batch, p)?;
+    if let Some(g) = invalid_goals {
+        let hinge = invalid_spread_hinge(&g, p.invalid_margin)?;
+        terms.invalid = hinge.to_scalar::<f32>()? as f64;
+        terms.total = (&terms.total + (hinge * p.invalid_weight)?)?;
+    }
+    Ok(terms)
 }
 
 /// Adds the goal term to a trajectory term.
@@ -283,6 +414,7 @@ fn goal_and_total(
     Ok(LossTerms {
         trajectory: traj.to_scalar::<f32>()? as f64,
         goal: goal.to_scalar::<f32>()? as f64,
+        invalid: 0.0,
         total,
     })
 }
@@ -298,6 +430,9 @@ pub struct EpochMetrics {
     pub train_loss: f64,
     /// Mean training trajectory MSE.
     pub train_trajectory: f64,
+    /// Mean outlier-exposure hinge (0 when off).
+    #[serde(default)]
+    pub train_invalid: f64,
     /// Validation loss (dropout off).
     pub val_loss: f64,
     /// Validation trajectory MSE.
@@ -596,7 +731,7 @@ pub fn train_on(
         order.shuffle(&mut ChaCha8Rng::seed_from_u64(
             p.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         ));
-        let (mut sum, mut sum_traj, mut count) = (0.0, 0.0, 0usize);
+        let (mut sum, mut sum_traj, mut sum_inv, mut count) = (0.0, 0.0, 0.0, 0usize);
         for chunk in order.chunks(p.batch_size) {
             // Dropout masks come from the model's seeded RNG (and, for candle's own
             // dropout on devices that can be seeded, the device RNG): reseed both per step
@@ -608,7 +743,8 @@ pub fn train_on(
                 .wrapping_add(state.step.wrapping_mul(0x2545_F491_4F6C_DD1D));
             model.reseed(step_seed);
             dev.set_seed(step_seed).ok();
-            let batch = make_batch(train_split, chunk, &norm, &dev)?;
+            let batch =
+                make_batch_with_invalid(train_split, chunk, p.invalid_per_batch, &norm, &dev)?;
             let terms = loss(&model, &batch, p, true)?;
             let value = terms.total.to_scalar::<f32>()? as f64;
             if !value.is_finite() {
@@ -634,6 +770,7 @@ pub fn train_on(
             state.step += 1;
             sum += value * chunk.len() as f64;
             sum_traj += terms.trajectory * chunk.len() as f64;
+            sum_inv += terms.invalid * chunk.len() as f64;
             count += chunk.len();
             trained += chunk.len();
             if let Some(cb) = opts.on_step.as_mut() {
@@ -659,6 +796,7 @@ pub fn train_on(
             step: state.step,
             train_loss: sum / count as f64,
             train_trajectory: sum_traj / count as f64,
+            train_invalid: sum_inv / count as f64,
             val_loss,
             val_trajectory: val_traj,
             val_goal,
@@ -683,8 +821,13 @@ pub fn train_on(
         debug_assert_eq!(step, state.step);
         append_metrics(&dir.metrics(), &m)?;
         write_json(&dir.state(), &state)?;
+        let inv = if p.invalid_per_batch > 0 {
+            format!(" invalid hinge {:.5}", m.train_invalid)
+        } else {
+            String::new()
+        };
         bar.println(format!(
-            "epoch {epoch}: train {:.5} val {:.5} (traj {:.5}, goal {:.5}) {:.0} samples/s",
+            "epoch {epoch}: train {:.5} val {:.5} (traj {:.5}, goal {:.5}){inv} {:.0} samples/s",
             m.train_loss, m.val_loss, m.val_trajectory, m.val_goal, m.samples_per_s
         ));
         if !val_loss.is_finite() {
@@ -844,6 +987,7 @@ mod tests {
                 start: target.narrow(1, 0, 1).unwrap().squeeze(1).unwrap(),
             },
             target,
+            invalid: None,
         };
         // Same dropout masks for both passes.
         model.reseed(11);

@@ -289,3 +289,123 @@ fn parameter_count_matches_the_built_model_and_bounds_hostile_sizes() {
         .to_string();
     assert!(e.contains("parameters"), "{e}");
 }
+
+#[test]
+fn training_invalid_commands_name_a_kind_absent_from_the_scene_and_are_reproducible() {
+    use mpn_train::data::training_invalid_command;
+    use mpn_train::dataset::{DataSplit, Dataset};
+    use mpn_train::eval::parse_target;
+    let tmp = tempfile::tempdir().unwrap();
+    let d = data(tmp.path());
+    let ds = Dataset::open(tmp.path()).unwrap();
+    let b = ds.split(DataSplit::Train);
+    let mut distinct = std::collections::BTreeSet::new();
+    for i in 0..b.n {
+        let kinds = b.kinds(i);
+        let s = training_invalid_command(&kinds, b.scene_seeds[i]).unwrap();
+        assert_eq!(
+            s,
+            training_invalid_command(&kinds, b.scene_seeds[i]).unwrap()
+        );
+        let named = parse_target(&s);
+        assert!(named.names_bowl(), "`{s}` names no bowl");
+        assert!(
+            kinds.iter().all(|k| !named.fits(*k)),
+            "`{s}` fits a bowl of {kinds:?}"
+        );
+        assert_ne!(s, b.sentences[i]);
+        distinct.insert(s);
+    }
+    assert!(
+        distinct.len() > b.n / 2,
+        "{} distinct of {}",
+        distinct.len(),
+        b.n
+    );
+    // The loader tokenized exactly these commands, one row per episode.
+    let l = d.train.sentence_len;
+    assert_eq!(d.train.invalid_tokens.len(), d.train.len() * l);
+    assert_ne!(d.train.invalid_tokens, d.train.tokens);
+}
+
+#[test]
+fn the_invalid_spread_hinge_is_zero_past_the_margin_and_pushes_close_pairs_apart() {
+    use candle_core::{Device, Tensor, Var};
+    use mpn_train::train::invalid_spread_hinge;
+    let dev = Device::Cpu;
+    // Two observations (rows 0/2 and 1/3): the first pair identical, the second 1.0 apart
+    // on every joint (the gripper column differs too but is not counted).
+    let goals = Var::from_tensor(
+        &Tensor::new(
+            &[
+                [0.1f32, 0.2, 0.3, 0.4, 0.5, 0.6, 0.0],
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 9.0],
+                [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0],
+            ],
+            &dev,
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let h = invalid_spread_hinge(goals.as_tensor(), 0.5).unwrap();
+    // Pair 0: 0.5² = 0.25; pair 1: past the margin, 0. Mean 0.125.
+    assert!((h.to_scalar::<f32>().unwrap() - 0.125).abs() < 1e-6);
+    let g = h.backward().unwrap();
+    let grad = g.get(goals.as_tensor()).unwrap().to_vec2::<f32>().unwrap();
+    // The identical pair has a zero difference, so no direction yet; the far pair no
+    // gradient at all; the gripper never.
+    assert!(grad.iter().flatten().all(|x| *x == 0.0));
+    // A close pair is pushed apart: the gradient on row 0 points away from row 2.
+    let close = Var::from_tensor(
+        &Tensor::new(
+            &[
+                [0.1f32, 0., 0., 0., 0., 0., 0.],
+                [0.0, 0., 0., 0., 0., 0., 0.],
+            ],
+            &dev,
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let g = invalid_spread_hinge(close.as_tensor(), 0.5)
+        .unwrap()
+        .backward()
+        .unwrap();
+    let grad = g.get(close.as_tensor()).unwrap().to_vec2::<f32>().unwrap();
+    assert!(grad[0][0] < 0.0 && grad[1][0] > 0.0, "{grad:?}");
+    assert_eq!(grad[0][6], 0.0);
+}
+
+#[test]
+fn outlier_exposure_trains_records_its_hinge_and_is_bounded_by_the_batch() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = data(&tmp.path().join("data"));
+    let out = tmp.path().join("run");
+    run(
+        &d,
+        &out,
+        &["train.epochs=1", "train.invalid_per_batch=2"],
+        false,
+        None,
+    )
+    .unwrap();
+    let m = mpn_train::train::read_metrics(&out.join("metrics.jsonl")).unwrap();
+    assert!(
+        m[0].train_invalid > 0.0 && m[0].train_invalid.is_finite(),
+        "{m:?}"
+    );
+    // Off by default: the hinge is 0.
+    let off = tmp.path().join("off");
+    run(&d, &off, &["train.epochs=1"], false, None).unwrap();
+    let m = mpn_train::train::read_metrics(&off.join("metrics.jsonl")).unwrap();
+    assert_eq!(m[0].train_invalid, 0.0);
+    for (set, field) in [
+        ("train.invalid_per_batch=100000", "train.invalid_per_batch"),
+        ("train.invalid_margin=0", "train.invalid_margin"),
+        ("train.invalid_weight=-1", "train.invalid_weight"),
+    ] {
+        let e = config(&[set]).unwrap_err().to_string();
+        assert!(e.contains(field), "{set}: {e}");
+    }
+}
