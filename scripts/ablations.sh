@@ -27,9 +27,10 @@ run() { # name data epochs [--set overrides...]
     local name=$1 data=$2 ep=$3
     shift 3
     if [ "${#ONLY[@]}" -gt 0 ] && [[ ! " ${ONLY[*]} " =~ " $name " ]]; then return; fi
-    # The ablation base is the recipe without e_s/e dropout (paper.toml before it was
-    # shipped with 0.1); a row's own overrides come after and win.
-    local sets=(--set model.sentence_dropout=0.0 --set model.embedding_dropout=0.0)
+    # The ablation base is the recipe without e_s/e dropout and without outlier exposure
+    # (paper.toml before either was shipped); a row's own overrides come after and win.
+    local sets=(--set model.sentence_dropout=0.0 --set model.embedding_dropout=0.0
+        --set train.invalid_per_batch=0)
     for s in "$@"; do sets+=(--set "$s"); done
     if [ ! -f "runs/abl-$name/done" ]; then
         rm -rf "runs/abl-$name"
@@ -42,6 +43,7 @@ run() { # name data epochs [--set overrides...]
 ONLY=("$@")
 run base data/paper 3
 run sdrop data/paper 3 model.sentence_dropout=0.1 model.embedding_dropout=0.1
+run oe data/paper 3 model.sentence_dropout=0.1 model.embedding_dropout=0.1 train.invalid_per_batch=8
 run sdrop3 data/paper 3 model.sentence_dropout=0.3 model.embedding_dropout=0.1
 run px64 data/paper-px64 3 model.vision.image_height=64 model.vision.image_width=64
 run px128 data/paper-px128 3 model.vision.image_height=128 model.vision.image_width=128

@@ -1,7 +1,9 @@
 //! Regression test of the shipped checkpoint (`assets/checkpoints/mpn`): evaluating a small
 //! fixed set of scenarios gives the success rates recorded when it was committed
 //! (`expected.json` beside it). Evaluation is deterministic, so the tolerance only absorbs
-//! float differences across machines: at most one episode per condition may flip.
+//! float differences across machines: at most one episode per condition may flip. The
+//! MC-dropout uncertainty test on a few scenes is recorded too: its AUROC may move by at
+//! most `AUROC_TOLERANCE` (seeded dropout masks make it deterministic on one machine).
 //!
 //! Re-record after replacing the checkpoint: `MPN_BLESS=1 cargo test -p mpn-tests --test checkpoint`.
 
@@ -12,6 +14,9 @@ use mpn_train::eval::{evaluate, EvalCondition, EvalOptions};
 use mpn_train::policy::Policy;
 
 const EPISODES: usize = 12;
+const UNCERTAINTY_SCENES: usize = 12;
+const MC_SAMPLES: usize = 10;
+const AUROC_TOLERANCE: f64 = 0.1;
 
 #[test]
 fn shipped_checkpoint_reproduces_its_recorded_success_rates() {
@@ -28,7 +33,8 @@ fn shipped_checkpoint_reproduces_its_recorded_success_rates() {
         checkpoint: "assets/checkpoints/mpn".into(),
         episodes: EPISODES,
         seed: 12345,
-        mc_samples: 0,
+        mc_samples: MC_SAMPLES,
+        uncertainty_scenes: Some(UNCERTAINTY_SCENES),
         camera: policy.camera(),
         conditions: vec![
             EvalCondition::Color,
@@ -45,9 +51,13 @@ fn shipped_checkpoint_reproduces_its_recorded_success_rates() {
         .map(|c| (c.to_string(), got["conditions"][c]["success_rate"].clone()))
         .collect();
     let expected_path = dir.join("expected.json");
+    let auroc = got["uncertainty"]["auroc_invalid"].as_f64();
+    let auroc = auroc.expect("the uncertainty test ran and gave an AUROC");
     if std::env::var_os("MPN_BLESS").is_some() {
         let text = serde_json::to_string_pretty(&serde_json::json!({
             "seed": opts.seed, "episodes": EPISODES, "success_rate": rates,
+            "uncertainty_scenes": UNCERTAINTY_SCENES, "mc_samples": MC_SAMPLES,
+            "auroc_invalid": auroc,
         }))
         .unwrap();
         std::fs::write(&expected_path, text + "\n").unwrap();
@@ -66,4 +76,11 @@ fn shipped_checkpoint_reproduces_its_recorded_success_rates() {
             "{c}: success rate {g} vs recorded {e}"
         );
     }
+    let e = expected["auroc_invalid"]
+        .as_f64()
+        .expect("expected.json records auroc_invalid");
+    assert!(
+        (e - auroc).abs() <= AUROC_TOLERANCE,
+        "auroc_invalid {auroc} vs recorded {e}"
+    );
 }
