@@ -43,7 +43,7 @@ run() { # name data epochs [--set overrides...]
 ONLY=("$@")
 run base data/paper 3
 run sdrop data/paper 3 model.sentence_dropout=0.1 model.embedding_dropout=0.1
-run oe data/paper 3 model.sentence_dropout=0.1 model.embedding_dropout=0.1 train.invalid_per_batch=8
+run oe data/paper 3 model.sentence_dropout=0.1 model.embedding_dropout=0.1 train.invalid_per_batch=8 train.invalid_margin=0.5
 run sdrop3 data/paper 3 model.sentence_dropout=0.3 model.embedding_dropout=0.1
 run px64 data/paper-px64 3 model.vision.image_height=64 model.vision.image_width=64
 run px128 data/paper-px128 3 model.vision.image_height=128 model.vision.image_width=128

@@ -63,7 +63,9 @@ pub struct TrainParams {
     #[serde(default)]
     pub invalid_per_batch: usize,
     /// Margin of the outlier-exposure hinge: the RMS difference (normalized joint space,
-    /// six joints) that two dropout passes on an invalid command should reach.
+    /// six joints) that two dropout passes on an invalid command should reach. 0.25 in the
+    /// shipped recipe: 0.5 gave a slightly higher AUROC but cost shape and six-bowl
+    /// accuracy (`docs/RESULTS.md`).
     #[serde(default = "default_invalid_margin")]
     pub invalid_margin: f64,
     /// Weight of the outlier-exposure hinge in the total loss.
@@ -72,7 +74,7 @@ pub struct TrainParams {
 }
 
 fn default_invalid_margin() -> f64 {
-    0.5
+    0.25
 }
 
 fn default_invalid_weight() -> f64 {
