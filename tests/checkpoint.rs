@@ -9,9 +9,9 @@
 
 use std::path::Path;
 
-use mpn_train::checkpoint::MpnPolicy;
-use mpn_train::eval::{evaluate, EvalCondition, EvalOptions};
-use mpn_train::policy::Policy;
+use mpn_data::NoProgress;
+use mpn_eval::{evaluate, EvalCondition, EvalOptions, Policy};
+use mpn_train::MpnPolicy;
 
 const EPISODES: usize = 12;
 const UNCERTAINTY_SCENES: usize = 12;
@@ -44,7 +44,7 @@ fn shipped_checkpoint_reproduces_its_recorded_success_rates() {
         keep_episodes: false,
         ..EvalOptions::default()
     };
-    let report = evaluate(&policy, &opts, &indicatif::ProgressBar::hidden()).unwrap();
+    let report = evaluate(&policy, &opts, &NoProgress).unwrap();
     let got: serde_json::Value = serde_json::to_value(&report).unwrap();
     let rates: serde_json::Map<String, serde_json::Value> = ["color", "size", "shape"]
         .iter()

@@ -2,13 +2,12 @@
 
 use std::path::Path;
 
+use mpn_data::{generate, DataPreset, GenOptions, NoProgress};
+use mpn_eval::{evaluate, EvalOptions, Observation, Policy};
 use mpn_sim::{render, sample_scene, to_hwc, SceneSpec};
-use mpn_train::checkpoint::MpnPolicy;
 use mpn_train::data::load_training_data;
-use mpn_train::dataset::{generate, DataPreset, GenOptions};
-use mpn_train::eval::{evaluate, EvalOptions};
-use mpn_train::policy::{Observation, Policy};
-use mpn_train::train::{train, RunConfig, TrainOptions};
+use mpn_train::MpnPolicy;
+use mpn_train::{train, RunConfig, TrainOptions};
 
 fn tiny_dataset(dir: &Path) {
     let preset = DataPreset::tiny().with_episodes(24, Some(8)).unwrap();
@@ -17,7 +16,7 @@ fn tiny_dataset(dir: &Path) {
         shard: None,
         force: false,
     };
-    generate(dir, &opts, &indicatif::ProgressBar::hidden()).unwrap();
+    generate(dir, &opts, &NoProgress).unwrap();
 }
 
 fn tiny_config(epochs: usize) -> RunConfig {
@@ -26,7 +25,7 @@ fn tiny_config(epochs: usize) -> RunConfig {
     RunConfig::from_toml(&text, &path, &[format!("train.epochs={epochs}")]).unwrap()
 }
 
-fn train_run(data: &Path, out: &Path, epochs: usize) -> (Vec<f64>, mpn_train::train::TrainSummary) {
+fn train_run(data: &Path, out: &Path, epochs: usize) -> (Vec<f64>, mpn_train::TrainSummary) {
     let loaded = load_training_data(data, &tiny_config(epochs).language).unwrap();
     let mut cfg = tiny_config(epochs);
     cfg.camera = loaded.camera.clone();
@@ -42,7 +41,7 @@ fn train_run(data: &Path, out: &Path, epochs: usize) -> (Vec<f64>, mpn_train::tr
             out,
             resume: false,
             embeddings: loaded.embeddings.clone(),
-            progress: false,
+            progress: &NoProgress,
             on_step: Some(&mut record),
             max_epochs_now: None,
         },
@@ -115,7 +114,7 @@ fn tiny_pipeline_trains_checkpoints_and_reloads_identically() {
         keep_episodes: false,
         ..EvalOptions::default()
     };
-    let report = evaluate(&p1, &opts, &indicatif::ProgressBar::hidden()).unwrap();
+    let report = evaluate(&p1, &opts, &NoProgress).unwrap();
     let json = serde_json::to_value(&report).unwrap();
     for key in ["checkpoint", "seed", "conditions", "uncertainty", "wall_s"] {
         assert!(json.get(key).is_some(), "missing key {key}");

@@ -11,16 +11,18 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
+use mpn_data::{generate_episode, DataPreset, NoProgress};
 use mpn_dmp::{Dmp, DmpConfig, DmpParams};
-use mpn_train::dataset::{generate_episode, DataPreset};
-use mpn_train::eval::{evaluate, EvalCondition, EvalOptions};
+use mpn_eval::{evaluate, EvalCondition, EvalOptions};
+use mpn_train::batch::Batch;
 use mpn_train::model::{Mpn, MpnInput, DOFS};
-use mpn_train::train::{save_weights, Batch, RunConfig};
+use mpn_train::run::save_weights;
 use mpn_train::vocab::Language;
+use mpn_train::RunConfig;
 use rayon::prelude::*;
 
 use crate::device::DeviceArg;
-use crate::train::workspace_root;
+use crate::util::workspace_root;
 
 /// Arguments of `bench`.
 #[derive(clap::Args)]
@@ -127,7 +129,7 @@ pub fn run(a: Args) -> Result<()> {
     (0..n_demo)
         .into_par_iter()
         .map(|i| generate_episode(&data_cfg, &robot, i).map(|_| ()))
-        .collect::<mpn_train::Result<Vec<()>>>()?;
+        .collect::<mpn_data::Result<Vec<()>>>()?;
     let gen_demos_per_s = n_demo as f64 / t0.elapsed().as_secs_f64();
     let scene = mpn_sim::sample_scene(7, &mpn_sim::SceneSpec::default())?;
     let cam = data_cfg.camera.clone();
@@ -158,7 +160,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     // The training loss (fused trajectory term + goal term) and its backward pass.
     let step_ms = median_ms(&dev, a.runs.min(10), || {
-        mpn_train::train::loss(&model, &batch, &cfg.train, true)?
+        mpn_train::loss::loss(&model, &batch, &cfg.train, true)?
             .total
             .backward()?;
         Ok(())
@@ -178,7 +180,7 @@ pub fn run(a: Args) -> Result<()> {
     cfg.language.fingerprint = Some(language.fingerprint());
     save_weights(&vm, &tmp.join("model.safetensors"))?;
     std::fs::write(tmp.join("config.json"), serde_json::to_string_pretty(&cfg)?)?;
-    let policy = mpn_train::checkpoint::MpnPolicy::load_on(&tmp, &dev)?;
+    let policy = mpn_train::MpnPolicy::load_on(&tmp, &dev)?;
     let opts = EvalOptions {
         episodes: 100,
         mc_samples: 30,
@@ -192,7 +194,7 @@ pub fn run(a: Args) -> Result<()> {
         keep_episodes: false,
         ..EvalOptions::default()
     };
-    let report = evaluate(&policy, &opts, &indicatif::ProgressBar::hidden())?;
+    let report = evaluate(&policy, &opts, &NoProgress)?;
     let episodes = 3 * 100 + 2 * 50;
     let eval_episodes_per_s = episodes as f64 / report.wall_s;
     let _ = std::fs::remove_dir_all(&tmp);

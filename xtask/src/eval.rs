@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
-use mpn_train::checkpoint::MpnPolicy;
-use mpn_train::eval::{evaluate, write_report, EvalCondition, EvalOptions, EvalReport};
+use mpn_eval::{evaluate, write_report, EvalCondition, EvalOptions, EvalReport};
+use mpn_train::MpnPolicy;
 
 use crate::device::DeviceArg;
+use crate::util::{set_threads, workspace_root, Bar};
 
 const AFTER_HELP: &str = "\
 Conditions (500 fresh scenes each by default; seeds never meet the training data's):
@@ -78,25 +78,7 @@ pub struct Args {
 fn parse_condition(s: &str) -> std::result::Result<EvalCondition, String> {
     s.trim()
         .parse()
-        .map_err(|e: mpn_train::TrainError| e.to_string())
-}
-
-/// The workspace root (default checkpoint and run paths are relative to it).
-pub(crate) fn workspace_root() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    root.canonicalize().unwrap_or(root)
-}
-
-/// Sets the worker-thread count of rayon (and of candle/gemm, which read the variable).
-pub(crate) fn set_threads(threads: Option<usize>) -> Result<()> {
-    if let Some(n) = threads {
-        anyhow::ensure!(n > 0, "--threads must be at least 1");
-        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
-        let _ = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global();
-    }
-    Ok(())
+        .map_err(|e: mpn_eval::EvalError| e.to_string())
 }
 
 fn checked(dir: &Path) -> Result<PathBuf> {
@@ -271,21 +253,10 @@ pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
         opts.seed,
         opts.mc_samples
     );
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(0);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {pos}/{len} {msg} {per_sec} eta {eta}",
-            )?
-            .progress_chars("=> "),
-        );
-        b
-    };
+    let bar = Bar::new(args.quiet, "episodes");
     let report = evaluate(&policy, &opts, &bar)
         .with_context(|| format!("evaluating {}", checkpoint.display()))?;
-    bar.finish_and_clear();
+    bar.finish();
     if let Some(parent) = json.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)
             .with_context(|| format!("cannot create {}", parent.display()))?;

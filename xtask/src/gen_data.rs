@@ -4,8 +4,9 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
-use mpn_train::dataset::{generate, merge, DataPreset, GenOptions, GenReport};
+use mpn_data::{generate, merge, DataPreset, GenOptions, GenReport};
+
+use crate::util::Bar;
 
 const AFTER_HELP: &str = "\
 Presets (train + validation episodes, image size, episodes per shard):
@@ -127,21 +128,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         shard: args.shard,
         force: args.force,
     };
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(0);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {pos}/{len} episodes {per_sec} eta {eta}",
-            )?
-            .progress_chars("=> "),
-        );
-        b
-    };
+    let bar = Bar::new(args.quiet, "episodes");
     let r = generate(&args.out, &opts, &bar)
         .with_context(|| format!("generating into {}", args.out.display()))?;
-    bar.finish_and_clear();
+    bar.finish();
     print_report(&r, &args.out);
     Ok(())
 }

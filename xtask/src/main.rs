@@ -13,6 +13,7 @@ mod pipeline;
 mod run;
 mod scene;
 mod train;
+mod util;
 
 /// Tensor buffers are allocated and freed every training step; mimalloc keeps the pages
 /// mapped instead of returning them to the OS and faulting them back in.

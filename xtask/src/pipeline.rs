@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use crate::eval::{eval_checkpoint, workspace_root};
+use crate::eval::eval_checkpoint;
+use crate::util::workspace_root;
 use crate::{eval, gen_data, train};
 
 const AFTER_HELP: &str = "\

@@ -3,14 +3,13 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use mpn_eval::{rollout_gif, run_command, scene_figure, trajectory_figure, SceneInfo, SceneMarks};
 use mpn_sim::{sample_scene, CameraConfig, Robot, MAX_BOWLS};
-use mpn_train::eval::{
-    rollout_gif, run_command, scene_figure, trajectory_figure, SceneInfo, SceneMarks,
-};
 
 use crate::device::DeviceArg;
-use crate::eval::{load_policy, resolve_checkpoint, set_threads};
+use crate::eval::{load_policy, resolve_checkpoint};
 use crate::scene::{print_bowls, spec};
+use crate::util::set_threads;
 
 const AFTER_HELP: &str = "\
 The scene is `cargo xtask scene --seed N [--bowls K]`'s. The sentence is lowercased and

@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use mpn_eval::{scene_figure, SceneInfo, SceneMarks};
 use mpn_sim::{sample_scene, CameraConfig, SceneSpec, MAX_BOWLS};
-use mpn_train::eval::{scene_figure, SceneInfo, SceneMarks};
 
 const AFTER_HELP: &str = "\
 Any u64 is a valid seed; the same seed (and --bowls) always gives the same scene. Without

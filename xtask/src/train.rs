@@ -4,9 +4,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use mpn_train::train::{train_on, RunConfig, TrainOptions};
+use mpn_train::{train_on, RunConfig, TrainOptions};
 
 use crate::device::DeviceArg;
+use crate::util::{set_threads, workspace_root, Bar};
 
 const AFTER_HELP: &str = "\
 Presets live in assets/configs/{tiny,quick,paper}.toml; every field can be overridden with
@@ -58,24 +59,6 @@ pub struct Args {
     pub device: DeviceArg,
 }
 
-/// The workspace root (for default asset, data and run paths).
-pub fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// Sets the worker-thread count for candle, gemm and rayon (call before any tensor work).
-pub fn set_threads(threads: Option<usize>) -> Result<()> {
-    if let Some(n) = threads {
-        anyhow::ensure!(n > 0, "--threads must be at least 1");
-        // candle and gemm read RAYON_NUM_THREADS; rayon's global pool is built from it too.
-        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
-        let _ = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global();
-    }
-    Ok(())
-}
-
 /// Loads the run config for `args` (preset file or --config, plus overrides).
 pub fn load_config(args: &Args) -> Result<RunConfig> {
     let path = args.config.clone().unwrap_or_else(|| {
@@ -95,13 +78,9 @@ pub fn load_config(args: &Args) -> Result<RunConfig> {
 /// Generates the preset's dataset (seed 0) into `dir`, or resumes/verifies it there:
 /// generation skips complete, checksum-verified shards.
 pub fn ensure_dataset(preset: &str, dir: &Path, quiet: bool) -> Result<()> {
-    use mpn_train::dataset::{generate, DataPreset, GenOptions};
+    use mpn_data::{generate, DataPreset, GenOptions};
     let config = DataPreset::by_name(preset)?.config(0);
-    let bar = if quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(config.episodes() as u64)
-    };
+    let bar = Bar::new(quiet, "episodes");
     eprintln!("dataset: {} (preset {preset}, seed 0)", dir.display());
     generate(
         dir,
@@ -113,7 +92,7 @@ pub fn ensure_dataset(preset: &str, dir: &Path, quiet: bool) -> Result<()> {
         &bar,
     )
     .with_context(|| format!("cannot generate the {preset} dataset in {}", dir.display()))?;
-    bar.finish_and_clear();
+    bar.finish();
     Ok(())
 }
 
@@ -153,6 +132,7 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
         loaded.validation.len(),
         out.display()
     );
+    let bar = Bar::new(args.quiet, "steps");
     let summary = train_on(
         &cfg,
         &loaded.train,
@@ -162,12 +142,13 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
             out: &out,
             resume: args.resume,
             embeddings,
-            progress: !args.quiet,
+            progress: &bar,
             on_step: None,
             max_epochs_now: None,
         },
         &device,
     )?;
+    bar.finish();
     println!("{}", serde_json::to_string(&summary)?);
     if let Some(why) = &summary.stopped_early {
         eprintln!("stopped early: {why}");

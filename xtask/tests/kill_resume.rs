@@ -7,7 +7,9 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use mpn_train::checkpoint::MpnPolicy;
-use mpn_train::train::{read_json, read_metrics, RunConfig, TrainerState};
+use mpn_train::metrics::read_metrics;
+use mpn_train::run::{read_json, TrainerState};
+use mpn_train::RunConfig;
 
 fn xtask() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_xtask"));

@@ -10,9 +10,9 @@
 //! cargo run --release -p mpn-train --example heldout_similarity [-- --json]
 //! ```
 
+use mpn_data::instruct::{color_words, shape_words, size_words, Lexicon};
 use mpn_lang::Glove;
 use mpn_sim::{Color, Shape, Size};
-use mpn_train::instruct::{color_words, shape_words, size_words, Lexicon};
 
 fn cosine(a: &[f32], b: &[f32]) -> f64 {
     let dot: f64 = a.iter().zip(b).map(|(x, y)| *x as f64 * *y as f64).sum();

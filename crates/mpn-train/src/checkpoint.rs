@@ -10,9 +10,11 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mpn_sim::CameraConfig;
 
+use mpn_eval::{Action, EvalError, Observation, Policy};
+
+use crate::config::RunConfig;
 use crate::model::{Mpn, MpnInput, DOFS};
-use crate::policy::{Action, Observation, Policy};
-use crate::train::{load_weights, read_json, RunConfig};
+use crate::run::{load_weights, read_json};
 use crate::vocab::Language;
 use crate::{Result, TrainError};
 
@@ -133,15 +135,10 @@ impl MpnPolicy {
     }
 }
 
-impl Policy for MpnPolicy {
-    fn image_size(&self) -> (usize, usize) {
-        (
-            self.cfg.camera.height as usize,
-            self.cfg.camera.width as usize,
-        )
-    }
-
-    fn act(&self, obs: &[Observation<'_>]) -> Result<Vec<Action>> {
+impl MpnPolicy {
+    /// Deterministic actions (dropout off), one per observation ([`Policy::act`] with this
+    /// crate's error type).
+    pub fn actions(&self, obs: &[Observation<'_>]) -> Result<Vec<Action>> {
         if obs.is_empty() {
             return Ok(Vec::new());
         }
@@ -169,7 +166,14 @@ impl Policy for MpnPolicy {
             .collect())
     }
 
-    fn sample_goals(&self, obs: &[Observation<'_>], passes: usize) -> Result<Vec<Vec<[f32; 7]>>> {
+    /// Goals of `passes` MC-dropout passes per observation ([`Policy::sample_goals`] with
+    /// this crate's error type); the dropout RNG is reseeded first, so the same
+    /// observations always give the same samples.
+    pub fn mc_goals(
+        &self,
+        obs: &[Observation<'_>],
+        passes: usize,
+    ) -> Result<Vec<Vec<[f32; DOFS]>>> {
         let mut out = vec![Vec::with_capacity(passes); obs.len()];
         if obs.is_empty() {
             return Ok(out);
@@ -184,5 +188,26 @@ impl Policy for MpnPolicy {
             }
         }
         Ok(out)
+    }
+}
+
+impl Policy for MpnPolicy {
+    fn image_size(&self) -> (usize, usize) {
+        (
+            self.cfg.camera.height as usize,
+            self.cfg.camera.width as usize,
+        )
+    }
+
+    fn act(&self, obs: &[Observation<'_>]) -> mpn_eval::Result<Vec<Action>> {
+        self.actions(obs).map_err(EvalError::policy)
+    }
+
+    fn sample_goals(
+        &self,
+        obs: &[Observation<'_>],
+        passes: usize,
+    ) -> mpn_eval::Result<Vec<Vec<[f32; 7]>>> {
+        self.mc_goals(obs, passes).map_err(EvalError::policy)
     }
 }

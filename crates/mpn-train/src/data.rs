@@ -4,15 +4,56 @@
 use std::path::Path;
 
 use candle_core::Tensor;
-use mpn_sim::{BowlKind, CameraConfig};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use mpn_data::instruct::training_invalid_command;
+use mpn_data::{DataSplit, Dataset, EpisodeBatch};
+use mpn_sim::CameraConfig;
+use serde::{Deserialize, Serialize};
 
-use crate::dataset::{DataSplit, Dataset, EpisodeBatch};
-use crate::instruct::{describe_absent, Split};
-use crate::train::{DataRef, SplitData};
+use crate::model::DOFS;
 use crate::vocab::{Language, LanguageSpec};
 use crate::{Result, TrainError};
+
+/// Identity of the dataset a run was trained on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataRef {
+    /// Dataset directory as given.
+    pub dir: String,
+    /// The dataset's own identity string (preset, seed, size).
+    pub id: String,
+}
+
+/// A training or validation split in memory, as the trainer consumes it.
+pub struct SplitData {
+    /// Images, N × H × W × 3, u8.
+    pub images: Vec<u8>,
+    /// Image height and width.
+    pub hw: (usize, usize),
+    /// Demonstrations, N × T × 7, raw joint values.
+    pub joints: Vec<f32>,
+    /// T.
+    pub steps: usize,
+    /// Token ids, N × l_s.
+    pub tokens: Vec<u32>,
+    /// Token ids of one invalid command per episode, N × l_s: a command naming a bowl kind
+    /// absent from the episode's scene (train vocabulary), for outlier exposure
+    /// ([`crate::TrainParams::invalid_per_batch`]). Empty when the split has none.
+    pub invalid_tokens: Vec<u32>,
+    /// l_s.
+    pub sentence_len: usize,
+}
+
+impl SplitData {
+    /// Number of episodes.
+    pub fn len(&self) -> usize {
+        self.joints.len() / (self.steps * DOFS).max(1)
+    }
+
+    /// Whether the split is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
 
 /// A dataset ready for training.
 pub struct LoadedData {
@@ -32,31 +73,6 @@ pub struct LoadedData {
     pub data_ref: DataRef,
     /// Fingerprint of the tokenizer (vocabulary + settings).
     pub fingerprint: String,
-}
-
-/// RNG stream of the training-time invalid commands (outlier exposure), distinct from
-/// every stream the dataset and the evaluation draw from a scene seed.
-const STREAM_TRAIN_INVALID: u64 = 7;
-
-/// The invalid command of a training episode (outlier exposure): a bowl kind absent from
-/// the scene, uniformly among the absent kinds, named by the minimal features no bowl of
-/// the scene shares ([`describe_absent`]), in the training vocabulary. A function of the
-/// scene seed alone, so the same dataset always gives the same commands.
-pub fn training_invalid_command(kinds: &[BowlKind], scene_seed: u64) -> Result<String> {
-    let mut rng = ChaCha8Rng::seed_from_u64(scene_seed);
-    rng.set_stream(STREAM_TRAIN_INVALID);
-    let absent: Vec<BowlKind> = BowlKind::ALL
-        .into_iter()
-        .filter(|k| !kinds.contains(k))
-        .collect();
-    let kind = absent
-        .get(rng.random_range(0..absent.len().max(1)))
-        .copied()
-        .ok_or_else(|| TrainError::InvalidArgument {
-            what: "scene",
-            message: "every bowl kind is in the scene: no invalid command exists".into(),
-        })?;
-    Ok(describe_absent(kinds, kind, Split::Train, &mut rng)?.text)
 }
 
 /// Opens and verifies `dir` (manifest, checksums, shapes) and tokenizes every sentence,

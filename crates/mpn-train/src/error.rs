@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-/// Everything that can go wrong while generating data, training or evaluating.
+/// Everything that can go wrong while building, training, saving or loading the MPN.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum TrainError {
@@ -55,6 +55,12 @@ pub enum TrainError {
     /// The simulator rejected a request.
     #[error(transparent)]
     Sim(#[from] mpn_sim::SimError),
+    /// The instruction generator or the dataset failed.
+    #[error(transparent)]
+    Data(#[from] mpn_data::DataError),
+    /// Evaluation (or a figure of it) failed.
+    #[error(transparent)]
+    Eval(#[from] mpn_eval::EvalError),
     /// The DMP layer rejected its input.
     #[error(transparent)]
     Dmp(#[from] mpn_dmp::DmpError),

@@ -1,22 +1,28 @@
-//! Training and evaluation: the MPN assembly, instructions, datasets, training loop and
-//! metrics. The one crate that knows all the others.
+//! The MPN and its training: the network assembly ([`model`]: n-gram CNN → residual
+//! encoder → heads → DMP), the run's word vectors and tokenizer ([`vocab`]), the loader
+//! that turns an `mpn-data` dataset into in-memory splits ([`data`]), batching, the loss,
+//! AdamW, the training loop with crash-safe checkpoints and exact resume, metrics, and
+//! [`MpnPolicy`]: a checkpoint loaded as an `mpn_eval::Policy`.
 //!
-//! Data's one-way trip: scenario ([`mpn_sim`]) → demonstration + image + sentence
-//! ([`instruct`], [`dataset`]) → shard → batch → MPN → DMP params → rollout → loss.
+//! Data's one-way trip: dataset ([`mpn_data`]) → [`data::SplitData`] → [`batch::Batch`] →
+//! [`model::Mpn`] → DMP params → rollout → [`loss`]; at evaluation a checkpoint becomes a
+//! policy that `mpn_eval` runs in physics. Inference ([`checkpoint`]) reads the run
+//! directory ([`run`]) and never the training loop.
 
-pub mod atomic;
+pub mod batch;
 pub mod checkpoint;
+pub mod config;
 pub mod data;
-pub mod dataset;
 mod error;
-pub mod eval;
-pub mod instruct;
+pub mod loss;
+pub mod metrics;
 pub mod model;
 pub mod optim;
-pub mod plot;
-pub mod policy;
-pub mod stats;
-pub mod train;
+pub mod run;
+pub mod trainer;
 pub mod vocab;
 
+pub use checkpoint::MpnPolicy;
+pub use config::{RunConfig, TrainParams};
 pub use error::{Result, TrainError};
+pub use trainer::{train, train_on, TrainOptions, TrainSummary};

@@ -2,11 +2,10 @@
 
 use std::path::{Path, PathBuf};
 
-use mpn_train::checkpoint::MpnPolicy;
+use mpn_data::{generate, DataPreset, GenOptions, NoProgress};
 use mpn_train::data::{load_training_data, LoadedData};
-use mpn_train::dataset::{generate, DataPreset, GenOptions};
-use mpn_train::train::{train, RunConfig, TrainOptions, TrainerState};
-use mpn_train::TrainError;
+use mpn_train::run::TrainerState;
+use mpn_train::{train, MpnPolicy, RunConfig, TrainError, TrainOptions};
 
 fn config_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/configs/tiny.toml")
@@ -25,7 +24,7 @@ fn data(dir: &Path) -> LoadedData {
         shard: None,
         force: false,
     };
-    generate(dir, &opts, &indicatif::ProgressBar::hidden()).unwrap();
+    generate(dir, &opts, &NoProgress).unwrap();
     load_training_data(dir, &config(&[]).unwrap().language).unwrap()
 }
 
@@ -35,7 +34,7 @@ fn run(
     overrides: &[&str],
     resume: bool,
     max_epochs_now: Option<usize>,
-) -> Result<mpn_train::train::TrainSummary, TrainError> {
+) -> Result<mpn_train::TrainSummary, TrainError> {
     let mut cfg = config(overrides)?;
     cfg.camera = d.camera.clone();
     cfg.language.fingerprint = Some(d.fingerprint.clone());
@@ -48,7 +47,7 @@ fn run(
             out,
             resume,
             embeddings: d.embeddings.clone(),
-            progress: false,
+            progress: &NoProgress,
             on_step: None,
             max_epochs_now,
         },
@@ -292,9 +291,9 @@ fn parameter_count_matches_the_built_model_and_bounds_hostile_sizes() {
 
 #[test]
 fn training_invalid_commands_name_a_kind_absent_from_the_scene_and_are_reproducible() {
-    use mpn_train::data::training_invalid_command;
-    use mpn_train::dataset::{DataSplit, Dataset};
-    use mpn_train::eval::parse_target;
+    use mpn_data::instruct::training_invalid_command;
+    use mpn_data::{DataSplit, Dataset};
+    use mpn_eval::parse_target;
     let tmp = tempfile::tempdir().unwrap();
     let d = data(tmp.path());
     let ds = Dataset::open(tmp.path()).unwrap();
@@ -331,7 +330,7 @@ fn training_invalid_commands_name_a_kind_absent_from_the_scene_and_are_reproduci
 #[test]
 fn the_invalid_spread_hinge_is_zero_past_the_margin_and_pushes_close_pairs_apart() {
     use candle_core::{Device, Tensor, Var};
-    use mpn_train::train::invalid_spread_hinge;
+    use mpn_train::loss::invalid_spread_hinge;
     let dev = Device::Cpu;
     // Two observations (rows 0/2 and 1/3): the first pair identical, the second 1.0 apart
     // on every joint (the gripper column differs too but is not counted).
@@ -390,7 +389,7 @@ fn outlier_exposure_trains_records_its_hinge_and_is_bounded_by_the_batch() {
         None,
     )
     .unwrap();
-    let m = mpn_train::train::read_metrics(&out.join("metrics.jsonl")).unwrap();
+    let m = mpn_train::metrics::read_metrics(&out.join("metrics.jsonl")).unwrap();
     assert!(
         m[0].train_invalid > 0.0 && m[0].train_invalid.is_finite(),
         "{m:?}"
@@ -398,7 +397,7 @@ fn outlier_exposure_trains_records_its_hinge_and_is_bounded_by_the_batch() {
     // Off by default: the hinge is 0.
     let off = tmp.path().join("off");
     run(&d, &off, &["train.epochs=1"], false, None).unwrap();
-    let m = mpn_train::train::read_metrics(&off.join("metrics.jsonl")).unwrap();
+    let m = mpn_train::metrics::read_metrics(&off.join("metrics.jsonl")).unwrap();
     assert_eq!(m[0].train_invalid, 0.0);
     for (set, field) in [
         ("train.invalid_per_batch=100000", "train.invalid_per_batch"),

@@ -1,0 +1,460 @@
+//! The task-specific instruction generator: English commands that name the target bowl of
+//! a binning scene ("drop the cube into the large crimson bowl", "move towards the round
+//! basin", …).
+//!
+//! A sentence is a [template](TEMPLATES) whose slots are filled from synonym
+//! [lexicons](Lexicon) — verbs by family, the carried object, the container noun — and a
+//! *target phrase* built from the container noun and adjectives for the named bowl
+//! features (size, shape, colour), either before the noun in one of two orders
+//! (`large round red bowl`, `large red round bowl`) or after it (`bowl that is large round
+//! and red`).
+//!
+//! **Which features are named.** Without a condition, the target is named with a *minimal*
+//! set of features that tells it apart from every other bowl in the scene (no smaller set
+//! does); when several sets of that size work, one is drawn at random
+//! ([`minimal_feature_sets`]). Under a feature condition only that feature is named.
+//!
+//! **Held-out split.** Every lexicon and the template list are split into words and
+//! templates that training uses ([`Split::Train`]) and a fixed held-out part kept for
+//! evaluation ([`Split::HeldOut`]): the held-out words are `scarlet`, `emerald`,
+//! `sapphire`, `amber`, `magenta` (one per colour), `huge`, `miniature`, `circular`,
+//! `quadrilateral`, the noun `vessel`, the object `brick`, the verbs `proceed`, `unload`,
+//! `insert`, `transport`, plus six held-out templates. A train sentence uses only train
+//! words and templates; a held-out sentence uses at least one held-out word or template
+//! (the rest is drawn from both parts).
+//!
+//! Everything is lowercase ASCII words separated by single spaces, no punctuation, and
+//! every word is in the GloVe subset shipped in `assets/glove` (see [`vocabulary`]).
+//! All randomness comes from the caller's rng, so a seeded `ChaCha8Rng` gives the same
+//! sentences on every platform. Changing any list or template changes the generated data:
+//! bump [`INSTRUCT_VERSION`].
+
+use std::collections::BTreeSet;
+
+use mpn_sim::{BowlKind, Color, Condition, Shape, Size};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::{DataError, Result};
+
+mod features;
+mod words;
+
+pub use features::{minimal_feature_sets, Features};
+use words::slot_lexicon;
+pub use words::{
+    color_words, shape_words, size_words, Lexicon, Template, CARRY_VERBS, DROP_VERBS, MOVE_VERBS,
+    NOUNS, OBJECTS, PUT_VERBS, TEMPLATES,
+};
+
+/// Version of the word lists, templates and sampling rules; recorded in dataset manifests.
+pub const INSTRUCT_VERSION: u32 = 1;
+
+/// Which part of the vocabulary and templates a sentence may use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// Only the training words and templates.
+    Train,
+    /// At least one held-out word or template (the rest from both parts).
+    HeldOut,
+}
+
+/// A generated command.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Instruction {
+    /// The sentence: lowercase words separated by single spaces.
+    pub text: String,
+    /// The bowl features the sentence names.
+    pub features: Features,
+    /// Index into [`TEMPLATES`] of the template used.
+    pub template: usize,
+}
+
+/// A command for the scene with bowl kinds `kinds` whose target is `kinds[target]`.
+///
+/// With `condition = None` the target is named by a minimal identifying feature set, ties
+/// broken with `rng` ([`minimal_feature_sets`]); with `Some(f)` only the feature `f` is
+/// named. Errors: `target` out of range; a condition whose feature alone does not tell the
+/// target apart; a scene where no feature set does (duplicate kinds).
+pub fn describe<R: Rng + ?Sized>(
+    kinds: &[BowlKind],
+    target: usize,
+    condition: Option<Condition>,
+    split: Split,
+    rng: &mut R,
+) -> Result<Instruction> {
+    if target >= kinds.len() {
+        return Err(DataError::InvalidArgument {
+            what: "target",
+            message: format!("index {target} but the scene has {} bowls", kinds.len()),
+        });
+    }
+    let features = match condition {
+        Some(c) => {
+            let f = Features::only(c);
+            if !f.identifies(kinds, target) {
+                return Err(DataError::InvalidArgument {
+                    what: "condition",
+                    message: format!(
+                        "the {} of the target ({}) is shared by another bowl of the scene",
+                        c.name(),
+                        kinds[target]
+                    ),
+                });
+            }
+            f
+        }
+        None => {
+            let sets = minimal_feature_sets(kinds, target);
+            if sets.is_empty() {
+                return Err(DataError::InvalidArgument {
+                    what: "kinds",
+                    message: format!(
+                        "another bowl has the same kind as the target ({}); no description identifies it",
+                        kinds[target]
+                    ),
+                });
+            }
+            sets[rng.random_range(0..sets.len())]
+        }
+    };
+    Ok(describe_kind(kinds[target], features, split, rng))
+}
+
+/// A command naming a bowl kind `absent` that is not in the scene (for uncertainty tests):
+/// the named features are a minimal set on which no bowl of `kinds` agrees with `absent`
+/// (ties broken with `rng`), so the command matches no bowl on the table. Error when
+/// `absent` is one of `kinds`.
+pub fn describe_absent<R: Rng + ?Sized>(
+    kinds: &[BowlKind],
+    absent: BowlKind,
+    split: Split,
+    rng: &mut R,
+) -> Result<Instruction> {
+    if kinds.contains(&absent) {
+        return Err(DataError::InvalidArgument {
+            what: "absent",
+            message: format!("{absent} is present in the scene"),
+        });
+    }
+    let sets: Vec<Features> = (0..=3)
+        .map(|k| {
+            Features::subsets()
+                .into_iter()
+                .filter(|f| f.len() == k && kinds.iter().all(|b| !f.agree(*b, absent)))
+                .collect::<Vec<_>>()
+        })
+        .find(|s| !s.is_empty())
+        .unwrap_or_else(|| vec![Features::ALL]);
+    let features = sets[rng.random_range(0..sets.len())];
+    Ok(describe_kind(absent, features, split, rng))
+}
+
+/// The invalid command of a training episode (outlier exposure): a bowl kind absent from
+/// the scene, uniformly among the absent kinds, named by the minimal features no bowl of
+/// the scene shares ([`describe_absent`]), in the training vocabulary. A function of the
+/// scene seed alone (stream [`crate::seeds::STREAM_TRAIN_INVALID`]), so the same dataset
+/// always gives the same commands.
+pub fn training_invalid_command(kinds: &[BowlKind], scene_seed: u64) -> Result<String> {
+    let mut rng = ChaCha8Rng::seed_from_u64(scene_seed);
+    rng.set_stream(crate::seeds::STREAM_TRAIN_INVALID);
+    let absent: Vec<BowlKind> = BowlKind::ALL
+        .into_iter()
+        .filter(|k| !kinds.contains(k))
+        .collect();
+    let kind = absent
+        .get(rng.random_range(0..absent.len().max(1)))
+        .copied()
+        .ok_or_else(|| DataError::InvalidArgument {
+            what: "scene",
+            message: "every bowl kind is in the scene: no invalid command exists".into(),
+        })?;
+    Ok(describe_absent(kinds, kind, Split::Train, &mut rng)?.text)
+}
+
+/// A command naming exactly `features` of `kind` (the low-level generator behind
+/// [`describe`]): a template and words drawn uniformly with `rng` from `split`'s part.
+pub fn describe_kind<R: Rng + ?Sized>(
+    kind: BowlKind,
+    features: Features,
+    split: Split,
+    rng: &mut R,
+) -> Instruction {
+    let templates: Vec<usize> = (0..TEMPLATES.len())
+        .filter(|&i| split == Split::HeldOut || !TEMPLATES[i].held_out)
+        .collect();
+    let template = templates[rng.random_range(0..templates.len())];
+    let forms = Form::for_features(features);
+    let form = forms[rng.random_range(0..forms.len())];
+    let plan = plan(template, kind, features, form);
+    let choices: Vec<Lexicon> = plan.iter().filter_map(Piece::lexicon).collect();
+    let mut picks: Vec<usize> = match split {
+        Split::Train => choices
+            .iter()
+            .map(|l| rng.random_range(0..l.train.len()))
+            .collect(),
+        Split::HeldOut => choices
+            .iter()
+            .map(|l| rng.random_range(0..l.len()))
+            .collect(),
+    };
+    if split == Split::HeldOut && !TEMPLATES[template].held_out {
+        // Force one slot that has held-out words to a held-out word (the noun always
+        // has one, so there is always a candidate).
+        let slots: Vec<usize> = (0..choices.len())
+            .filter(|&i| !choices[i].held_out.is_empty())
+            .collect();
+        if !slots.is_empty() {
+            let s = slots[rng.random_range(0..slots.len())];
+            let l = choices[s];
+            picks[s] = l.train.len() + rng.random_range(0..l.held_out.len());
+        }
+    }
+    let mut text = String::new();
+    render(&plan, &picks, &mut text);
+    Instruction {
+        text,
+        features,
+        template,
+    }
+}
+
+/// Calls `f` once for every sentence [`describe_kind`]`(kind, features, split, _)` can
+/// produce (every template, word and phrase form of the split; for
+/// [`Split::HeldOut`] only the combinations that use a held-out word or template). A
+/// string may be produced more than once (e.g. both adjective orders coincide when only
+/// two features are named and one of them is the colour).
+pub fn for_each_sentence(
+    kind: BowlKind,
+    features: Features,
+    split: Split,
+    mut f: impl FnMut(&str),
+) {
+    let mut text = String::new();
+    for (template, tpl) in TEMPLATES.iter().enumerate() {
+        if split == Split::Train && tpl.held_out {
+            continue;
+        }
+        for &form in Form::for_features(features) {
+            let plan = plan(template, kind, features, form);
+            let choices: Vec<Lexicon> = plan.iter().filter_map(Piece::lexicon).collect();
+            let limits: Vec<usize> = choices
+                .iter()
+                .map(|l| match split {
+                    Split::Train => l.train.len(),
+                    Split::HeldOut => l.len(),
+                })
+                .collect();
+            let mut picks = vec![0usize; limits.len()];
+            loop {
+                let held =
+                    tpl.held_out || picks.iter().zip(&choices).any(|(&p, l)| l.is_held_out(p));
+                if split == Split::Train || held {
+                    text.clear();
+                    render(&plan, &picks, &mut text);
+                    f(&text);
+                }
+                // Odometer over the picks.
+                let mut i = 0;
+                while i < picks.len() {
+                    picks[i] += 1;
+                    if picks[i] < limits[i] {
+                        break;
+                    }
+                    picks[i] = 0;
+                    i += 1;
+                }
+                if i == picks.len() {
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// Every word the generator can produce, held-out ones included (what the GloVe subset
+/// must contain).
+pub fn vocabulary() -> BTreeSet<String> {
+    let mut words = BTreeSet::new();
+    for tpl in &TEMPLATES {
+        for tok in tpl.text.split(' ') {
+            if !tok.starts_with('{') {
+                words.insert(tok.to_string());
+            }
+        }
+    }
+    for w in PHRASE_WORDS {
+        words.insert(w.to_string());
+    }
+    let mut lexicons = vec![
+        MOVE_VERBS,
+        DROP_VERBS,
+        PUT_VERBS,
+        CARRY_VERBS,
+        OBJECTS,
+        NOUNS,
+    ];
+    lexicons.extend(Color::ALL.map(color_words));
+    lexicons.extend(Size::ALL.map(size_words));
+    lexicons.extend(Shape::ALL.map(shape_words));
+    for l in lexicons {
+        words.extend(l.words().map(str::to_string));
+    }
+    words
+}
+
+/// The held-out words (every lexicon's held-out part).
+pub fn held_out_words() -> BTreeSet<String> {
+    let mut lexicons = vec![
+        MOVE_VERBS,
+        DROP_VERBS,
+        PUT_VERBS,
+        CARRY_VERBS,
+        OBJECTS,
+        NOUNS,
+    ];
+    lexicons.extend(Color::ALL.map(color_words));
+    lexicons.extend(Size::ALL.map(size_words));
+    lexicons.extend(Shape::ALL.map(shape_words));
+    lexicons
+        .iter()
+        .flat_map(|l| l.held_out.iter().map(|w| w.to_string()))
+        .collect()
+}
+
+/// Literal words of target phrases in the post-nominal form.
+const PHRASE_WORDS: [&str; 3] = ["that", "is", "and"];
+
+/// How the target phrase places its adjectives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Form {
+    /// Size, shape, colour, noun: `large round red bowl`.
+    PreSizeShapeColor,
+    /// Size, colour, shape, noun: `large red round bowl`.
+    PreSizeColorShape,
+    /// Noun, `that is`, adjectives (size, shape, `and` colour): `bowl that is large and red`.
+    Post,
+}
+
+impl Form {
+    fn for_features(f: Features) -> &'static [Form] {
+        match f.len() {
+            0 => &[Form::PreSizeShapeColor],
+            1 => &[Form::PreSizeShapeColor, Form::Post],
+            _ => &[Form::PreSizeShapeColor, Form::PreSizeColorShape, Form::Post],
+        }
+    }
+}
+
+/// One word position of a sentence plan.
+#[derive(Clone, Copy, Debug)]
+enum Piece {
+    Lit(&'static str),
+    Choice(Lexicon),
+}
+
+impl Piece {
+    fn lexicon(&self) -> Option<Lexicon> {
+        match self {
+            Piece::Lit(_) => None,
+            Piece::Choice(l) => Some(*l),
+        }
+    }
+}
+
+fn plan(template: usize, kind: BowlKind, features: Features, form: Form) -> Vec<Piece> {
+    let adj = |c: Condition| match c {
+        Condition::Size => size_words(kind.size),
+        Condition::Shape => shape_words(kind.shape),
+        Condition::Color => color_words(kind.color),
+    };
+    let order: &[Condition] = match form {
+        Form::PreSizeColorShape => &[Condition::Size, Condition::Color, Condition::Shape],
+        _ => &[Condition::Size, Condition::Shape, Condition::Color],
+    };
+    let adjs: Vec<Lexicon> = order
+        .iter()
+        .filter(|c| features.contains(**c))
+        .map(|c| adj(*c))
+        .collect();
+    let mut out = Vec::new();
+    for tok in TEMPLATES[template].text.split(' ') {
+        if tok == "{tgt}" {
+            match form {
+                Form::Post if !adjs.is_empty() => {
+                    out.push(Piece::Choice(NOUNS));
+                    out.push(Piece::Lit("that"));
+                    out.push(Piece::Lit("is"));
+                    for (i, a) in adjs.iter().enumerate() {
+                        if i + 1 == adjs.len() && i > 0 {
+                            out.push(Piece::Lit("and"));
+                        }
+                        out.push(Piece::Choice(*a));
+                    }
+                }
+                _ => {
+                    out.extend(adjs.iter().map(|a| Piece::Choice(*a)));
+                    out.push(Piece::Choice(NOUNS));
+                }
+            }
+        } else if let Some(l) = slot_lexicon(tok) {
+            out.push(Piece::Choice(l));
+        } else {
+            out.push(Piece::Lit(tok));
+        }
+    }
+    out
+}
+
+fn render(plan: &[Piece], picks: &[usize], out: &mut String) {
+    let mut k = 0;
+    for (i, p) in plan.iter().enumerate() {
+        if i > 0 {
+            out.push(' ');
+        }
+        match p {
+            Piece::Lit(w) => out.push_str(w),
+            Piece::Choice(l) => {
+                out.push_str(l.word(picks[k]));
+                k += 1;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn templates_have_exactly_one_target_and_known_slots() {
+        for tpl in &TEMPLATES {
+            let toks: Vec<&str> = tpl.text.split(' ').collect();
+            assert_eq!(
+                toks.iter().filter(|t| **t == "{tgt}").count(),
+                1,
+                "{}",
+                tpl.text
+            );
+            for tok in toks {
+                assert!(!tok.is_empty(), "{}", tpl.text);
+                if tok.starts_with('{') {
+                    assert!(tok == "{tgt}" || slot_lexicon(tok).is_some(), "{tok}");
+                }
+            }
+        }
+        assert!(TEMPLATES.iter().filter(|t| !t.held_out).count() >= 25);
+    }
+
+    #[test]
+    fn post_form_phrases() {
+        let k = BowlKind::new(Size::Large, Shape::Round, Color::Red);
+        let mut all = Vec::new();
+        for_each_sentence(k, Features::ALL, Split::Train, |s| all.push(s.to_string()));
+        assert!(all.contains(&"move towards the bowl that is large round and red".to_string()));
+        assert!(all.contains(&"move towards the big crimson rounded dish".to_string()));
+        assert!(all.contains(&"release the block over the large round red bowl".to_string()));
+    }
+}

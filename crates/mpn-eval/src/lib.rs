@@ -1,0 +1,46 @@
+//! Evaluation of any policy in the binning world, with no tensor code: the [`Policy`] seam
+//! (observation → joint trajectory, MC goal samples), seeded [`scenario`]s per
+//! [`EvalCondition`] that never meet a training scene, physics rollouts ([`evaluate`]),
+//! success rates with Wilson intervals and target errors ([`stats`]), MC-dropout
+//! uncertainty as a detector of invalid commands (AUROC), reports and figures
+//! ([`write_report`], [`figures`]), and single typed commands ([`run_command`]).
+//!
+//! Anything that maps an image and a sentence to a 7-channel joint trajectory can be
+//! evaluated: the trained MPN (`mpn-train`'s `MpnPolicy`), a scripted oracle, or a policy
+//! from another framework behind the trait. Long runs report progress through
+//! [`mpn_data::Progress`].
+
+mod command;
+mod error;
+mod evaluate;
+pub mod figures;
+pub mod plot;
+mod policy;
+mod records;
+mod report;
+mod scenario;
+pub mod stats;
+
+pub use command::{
+    normalize_sentence, parse_target, run_command, BowlInfo, CommandOutcome, NamedTarget,
+    SceneInfo, MAX_SENTENCE_WORDS,
+};
+pub use error::{EvalError, Result};
+pub use evaluate::{
+    evaluate, evaluate_condition, evaluate_uncertainty, EvalOptions, DEFAULT_UNCERTAINTY_SCENES,
+    EVAL_VERSION,
+};
+pub use figures::{
+    annotated_scene, rollout_gif, scene_figure, trajectory_figure, SceneMarks, GIF_FRAMES,
+};
+pub use policy::{Action, Observation, Policy};
+pub use records::{
+    failure_name, landed, summarize_condition, ConditionMap, ConditionReport, EpisodeRecord,
+    EvalReport, Timing, UncertaintyReport,
+};
+pub use report::{write_report, ReportFiles};
+pub use scenario::{
+    scenario, uncertainty_scenario, EvalCondition, Scenario, UncertaintyScenario,
+    MAX_SCENARIO_ATTEMPTS,
+};
+pub use stats::goal_spread;

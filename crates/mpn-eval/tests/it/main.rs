@@ -1,0 +1,2 @@
+//! Integration tests of the public `mpn-eval` API.
+mod eval;

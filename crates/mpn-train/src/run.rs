@@ -1,0 +1,183 @@
+//! A run directory and its files: where each lives ([`RunDir`]), the resume state, and
+//! crash-safe JSON and weight I/O (temporary sibling, sync, rename).
+//!
+//! A run directory holds (burn-style: parameters and hyperparameters in separate files):
+//! - `config.json` — [`crate::RunConfig`]: model, training hyperparameters, joint
+//!   normalization, tokenizer settings and the dataset it was trained on; enough to
+//!   rebuild the model;
+//! - `model.safetensors` — the latest weights; `best/model.safetensors` — the best by
+//!   validation loss;
+//! - `optimizer.safetensors` + `state.json` — optimizer moments, step, epoch, best loss,
+//!   for `--resume`;
+//! - `metrics.jsonl` — one JSON line per epoch; `loss.png` — the loss curves.
+//!
+//! Every file is written to a temporary sibling and renamed, so a killed run leaves each
+//! file either absent, the previous complete version, or the new complete version.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarMap;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::{Result, TrainError};
+
+/// Resume state, `state.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TrainerState {
+    /// Completed epochs.
+    pub epoch: usize,
+    /// Optimizer steps.
+    pub step: u64,
+    /// Best validation loss so far.
+    pub best_val_loss: f64,
+    /// Epoch of the best validation loss.
+    pub best_epoch: usize,
+}
+
+/// Where a run's files live.
+pub struct RunDir {
+    /// The directory.
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    /// `config.json`.
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.json")
+    }
+    /// `model.safetensors`.
+    pub fn model(&self) -> PathBuf {
+        self.root.join("model.safetensors")
+    }
+    /// `best/model.safetensors`.
+    pub fn best_model(&self) -> PathBuf {
+        self.root.join("best").join("model.safetensors")
+    }
+    /// `optimizer.safetensors`.
+    pub fn optimizer(&self) -> PathBuf {
+        self.root.join("optimizer.safetensors")
+    }
+    /// `state.json`.
+    pub fn state(&self) -> PathBuf {
+        self.root.join("state.json")
+    }
+    /// `metrics.jsonl`.
+    pub fn metrics(&self) -> PathBuf {
+        self.root.join("metrics.jsonl")
+    }
+}
+
+/// Reads and parses a JSON file, naming the file on failure.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| TrainError::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| TrainError::format(path, "-", e.to_string()))
+}
+
+pub(crate) fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(v)
+        .map_err(|e| TrainError::format(path, "-", e.to_string()))?;
+    Ok(mpn_data::atomic::write_atomic(path, text.as_bytes())?)
+}
+
+/// Sorted name → variable map of a VarMap.
+pub fn named_vars(vm: &VarMap) -> BTreeMap<String, Var> {
+    vm.data()
+        .lock()
+        .map(|d| d.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
+        .unwrap_or_default()
+}
+
+/// Saves the VarMap's weights atomically.
+pub fn save_weights(vm: &VarMap, path: &Path) -> Result<()> {
+    let tensors: HashMap<String, Tensor> = named_vars(vm)
+        .into_iter()
+        .map(|(k, v)| (k, v.as_tensor().clone()))
+        .collect();
+    save_tensors_atomic(path, &tensors)
+}
+
+/// Loads weights into an already-built VarMap: every variable must be present with its
+/// shape, and the file must hold nothing else (a mismatched config shows up here).
+pub fn load_weights(vm: &VarMap, path: &Path) -> Result<()> {
+    let tensors = load_tensors(path, &Device::Cpu)?;
+    let vars = named_vars(vm);
+    for (name, var) in &vars {
+        let t = tensors
+            .get(name)
+            .ok_or_else(|| TrainError::corrupt(path, format!("missing tensor `{name}`")))?;
+        if t.dims() != var.dims() {
+            return Err(TrainError::corrupt(
+                path,
+                format!(
+                    "tensor `{name}` has shape {:?}, the config expects {:?}",
+                    t.dims(),
+                    var.dims()
+                ),
+            ));
+        }
+        let t = t.to_dtype(var.dtype())?.to_device(var.device())?;
+        // Reject NaN/inf weights: a bit flip in an exponent must not load silently.
+        let probe = t
+            .sub(&t)?
+            .sum_all()?
+            .to_dtype(DType::F64)?
+            .to_scalar::<f64>()?;
+        if !probe.is_finite() {
+            return Err(TrainError::corrupt(
+                path,
+                format!("tensor `{name}` holds non-finite values"),
+            ));
+        }
+        var.set(&t)?;
+    }
+    if let Some(extra) = tensors.keys().find(|k| !vars.contains_key(*k)) {
+        return Err(TrainError::corrupt(
+            path,
+            format!("unexpected tensor `{extra}`: the weights do not match the config"),
+        ));
+    }
+    Ok(())
+}
+
+/// Saves named tensors as safetensors at `path`, atomically.
+pub fn save_tensors_atomic(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
+    let tmp = mpn_data::atomic::temp_path(path);
+    candle_core::safetensors::save(tensors, &tmp)?;
+    std::fs::File::open(&tmp)
+        .and_then(|f| f.sync_all())
+        .map_err(|e| TrainError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| TrainError::io(path, e))
+}
+
+/// Loads a safetensors file, turning any parse failure into [`TrainError::Corrupt`] naming
+/// the file (truncated, bit-flipped and non-safetensors files included).
+pub fn load_tensors(path: &Path, device: &candle_core::Device) -> Result<HashMap<String, Tensor>> {
+    let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    candle_core::safetensors::load_buffer(&bytes, device)
+        .map_err(|e| TrainError::corrupt(path, format!("not a valid safetensors file: {e}")))
+}
+
+/// Re-initializes every variable from a seeded RNG (candle's own initializers draw from a
+/// global RNG): weights ~ U(−1/√fan_in, 1/√fan_in) like candle's defaults, biases 0.
+pub(crate) fn seed_init(vm: &VarMap, seed: u64) -> Result<()> {
+    use rand::Rng;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    for (name, var) in named_vars(vm) {
+        let dims = var.dims().to_vec();
+        let n: usize = dims.iter().product();
+        let values: Vec<f32> = if name.ends_with("bias") || dims.len() < 2 {
+            vec![0.0; n]
+        } else {
+            let fan_in: usize = dims[1..].iter().product();
+            let bound = 1.0 / (fan_in.max(1) as f32).sqrt();
+            (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+        };
+        var.set(&Tensor::from_vec(values, dims.as_slice(), var.device())?.to_dtype(var.dtype())?)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,100 @@
+//! What every subcommand shares: the workspace root, the worker-thread setting and the
+//! progress bar (an `indicatif` bar behind the libraries' `Progress` trait).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use indicatif::{ProgressBar, ProgressState, ProgressStyle};
+use mpn_data::Progress;
+
+/// The workspace root (default asset, data, checkpoint and run paths are relative to it).
+pub fn workspace_root() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    root.canonicalize().unwrap_or(root)
+}
+
+/// Sets the worker-thread count for candle, gemm and rayon (call before any tensor work).
+pub fn set_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(n) = threads {
+        anyhow::ensure!(n > 0, "--threads must be at least 1");
+        // candle and gemm read RAYON_NUM_THREADS; rayon's global pool is built from it too.
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
+    }
+    Ok(())
+}
+
+/// A terminal progress bar counting `unit`s, or nothing with `quiet`.
+pub struct Bar(ProgressBar);
+
+impl Bar {
+    /// A bar for `unit`s (e.g. "episodes", "steps"); hidden when `quiet`.
+    pub fn new(quiet: bool, unit: &str) -> Bar {
+        if quiet {
+            return Bar(ProgressBar::hidden());
+        }
+        let template = format!(
+            "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {unit} {{rate}} eta {{eta}} {{msg}}"
+        );
+        let style = ProgressStyle::with_template(&template)
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .with_key("rate", |s: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = write!(w, "{}/s", rate(s.per_sec()));
+            })
+            .progress_chars("=> ");
+        let bar = ProgressBar::new(0);
+        bar.set_style(style);
+        Bar(bar)
+    }
+
+    /// Removes the bar from the terminal.
+    pub fn finish(&self) {
+        self.0.finish_and_clear();
+    }
+}
+
+/// A rate with as many digits as it deserves: `1234`, `96.3`, `0.42`.
+fn rate(per_sec: f64) -> String {
+    if !per_sec.is_finite() {
+        "-".into()
+    } else if per_sec >= 100.0 {
+        format!("{per_sec:.0}")
+    } else if per_sec >= 1.0 {
+        format!("{per_sec:.1}")
+    } else {
+        format!("{per_sec:.2}")
+    }
+}
+
+impl Progress for Bar {
+    fn set_length(&self, total: u64) {
+        self.0.set_length(total);
+    }
+    fn inc(&self, n: u64) {
+        self.0.inc(n);
+    }
+    fn set_position(&self, pos: u64) {
+        self.0.set_position(pos);
+    }
+    fn set_message(&self, msg: String) {
+        self.0.set_message(msg);
+    }
+    fn println(&self, line: &str) {
+        self.0.println(line);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rate;
+
+    #[test]
+    fn rates_print_with_few_digits() {
+        assert_eq!(rate(96.313_5), "96.3");
+        assert_eq!(rate(1234.56), "1235");
+        assert_eq!(rate(0.4234), "0.42");
+        assert_eq!(rate(f64::NAN), "-");
+    }
+}
