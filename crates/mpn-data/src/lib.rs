@@ -45,8 +45,8 @@ pub use error::{DataError, Result};
 pub use generate::{generate, GenOptions, GenReport};
 pub use manifest::{
     ImageInfo, Manifest, SentenceRecord, ShardEntry, ShardRecord, SplitCounts, SplitCountsPair,
-    TensorSpec,
 };
 pub use merge::merge;
 pub use progress::{NoProgress, Progress};
 pub use read::Dataset;
+pub use schema::TensorSpec;

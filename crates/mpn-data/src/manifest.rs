@@ -8,7 +8,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::instruct::Features;
-use crate::schema::{tensor_specs, DOF_NAMES, FORMAT, FORMAT_VERSION};
+use crate::schema::{tensor_specs, TensorSpec, DOF_NAMES, FORMAT, FORMAT_VERSION};
 use crate::{DataError, DataSplit, DatasetConfig, Result};
 
 /// `manifest.json`: what a dataset directory holds. Every field is required and unknown
@@ -63,15 +63,6 @@ pub struct ImageInfo {
     pub channels: u32,
     /// Memory layout, `"NHWC"` (row-major, top row first).
     pub layout: String,
-}
-
-/// Dtype and per-episode shape of one tensor.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct TensorSpec {
-    /// safetensors dtype name (`U8`, `F32`, `I64`, `U64`).
-    pub dtype: String,
-    /// Shape without the leading episode dimension.
-    pub shape: Vec<usize>,
 }
 
 /// Episode counts of one split.

@@ -4,7 +4,8 @@
 
 use std::collections::BTreeMap;
 
-use crate::manifest::TensorSpec;
+use serde::{Deserialize, Serialize};
+
 use crate::DatasetConfig;
 
 /// `format` field of every manifest.
@@ -53,6 +54,15 @@ pub const SPLIT: &str = "split";
 pub const SCENE_SEED: &str = "scene_seed";
 /// `U8 (n)`: failed scene samples before the episode's scene (saturating at 255).
 pub const RESAMPLED: &str = "resampled";
+
+/// Dtype and per-episode shape of one tensor.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TensorSpec {
+    /// safetensors dtype name (`U8`, `F32`, `I64`, `U64`).
+    pub dtype: String,
+    /// Shape without the leading episode dimension.
+    pub shape: Vec<usize>,
+}
 
 /// The tensors of every shard: name → (dtype, per-episode shape).
 pub fn tensor_specs(cfg: &DatasetConfig) -> BTreeMap<String, TensorSpec> {

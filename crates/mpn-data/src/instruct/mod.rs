@@ -31,7 +31,7 @@
 
 use std::collections::BTreeSet;
 
-use mpn_sim::{BowlKind, Color, Condition, Shape, Size};
+use mpn_sim::{BowlKind, Condition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -42,7 +42,7 @@ mod features;
 mod words;
 
 pub use features::{minimal_feature_sets, Features};
-use words::slot_lexicon;
+use words::{all_lexicons, slot_lexicon};
 pub use words::{
     color_words, shape_words, size_words, Lexicon, Template, CARRY_VERBS, DROP_VERBS, MOVE_VERBS,
     NOUNS, OBJECTS, PUT_VERBS, TEMPLATES,
@@ -288,18 +288,7 @@ pub fn vocabulary() -> BTreeSet<String> {
     for w in PHRASE_WORDS {
         words.insert(w.to_string());
     }
-    let mut lexicons = vec![
-        MOVE_VERBS,
-        DROP_VERBS,
-        PUT_VERBS,
-        CARRY_VERBS,
-        OBJECTS,
-        NOUNS,
-    ];
-    lexicons.extend(Color::ALL.map(color_words));
-    lexicons.extend(Size::ALL.map(size_words));
-    lexicons.extend(Shape::ALL.map(shape_words));
-    for l in lexicons {
+    for l in all_lexicons() {
         words.extend(l.words().map(str::to_string));
     }
     words
@@ -307,18 +296,7 @@ pub fn vocabulary() -> BTreeSet<String> {
 
 /// The held-out words (every lexicon's held-out part).
 pub fn held_out_words() -> BTreeSet<String> {
-    let mut lexicons = vec![
-        MOVE_VERBS,
-        DROP_VERBS,
-        PUT_VERBS,
-        CARRY_VERBS,
-        OBJECTS,
-        NOUNS,
-    ];
-    lexicons.extend(Color::ALL.map(color_words));
-    lexicons.extend(Size::ALL.map(size_words));
-    lexicons.extend(Shape::ALL.map(shape_words));
-    lexicons
+    all_lexicons()
         .iter()
         .flat_map(|l| l.held_out.iter().map(|w| w.to_string()))
         .collect()

@@ -137,6 +137,22 @@ pub fn shape_words(s: Shape) -> Lexicon {
     }
 }
 
+/// Every lexicon: the slot fillers, the nouns, then each colour's, size's and shape's.
+pub(crate) fn all_lexicons() -> Vec<Lexicon> {
+    let mut lexicons = vec![
+        MOVE_VERBS,
+        DROP_VERBS,
+        PUT_VERBS,
+        CARRY_VERBS,
+        OBJECTS,
+        NOUNS,
+    ];
+    lexicons.extend(Color::ALL.map(color_words));
+    lexicons.extend(Size::ALL.map(size_words));
+    lexicons.extend(Shape::ALL.map(shape_words));
+    lexicons
+}
+
 /// A sentence template: words separated by single spaces; `{move}`, `{drop}`, `{put}`,
 /// `{carry}` and `{obj}` are filled from [`MOVE_VERBS`], [`DROP_VERBS`], [`PUT_VERBS`],
 /// [`CARRY_VERBS`] and [`OBJECTS`]; `{tgt}` becomes the target phrase (noun + adjectives).
