@@ -1,4 +1,4 @@
-//! The checkpoint loader (`mpn_train::checkpoint::MpnPolicy::load`: `config.json` parsing
+//! The checkpoint loader (`mpn_train::MpnPolicy::load`: `config.json` parsing
 //! and validation, the language spec, the model build and `train::load_weights`). A tiny
 //! valid checkpoint (16 × 16 images, a 8-word 4-d GloVe text file) is built once; every
 //! input replaces one of its two files, chosen by the first byte, and the directory is
@@ -19,10 +19,10 @@ use candle_nn::{VarBuilder, VarMap};
 use libfuzzer_sys::fuzz_target;
 use mpn_lang::GloveSource;
 use mpn_sim::CameraConfig;
-use mpn_train::checkpoint::MpnPolicy;
+use mpn_eval::{Observation, Policy};
 use mpn_train::model::Mpn;
-use mpn_train::policy::{Observation, Policy};
-use mpn_train::train::{save_weights, RunConfig};
+use mpn_train::run::save_weights;
+use mpn_train::{MpnPolicy, RunConfig};
 use mpn_train::vocab::Language;
 
 const GLOVE_MARK: &str = "@GLOVE@";

@@ -1,4 +1,4 @@
-//! The dataset reader (`mpn_train::dataset::Dataset::open`): a valid 3-episode, 2-shard
+//! The dataset reader (`mpn_data::Dataset::open`): a valid 3-episode, 2-shard
 //! template dataset is generated once; every input replaces one of its files, chosen by
 //! the first byte, and the directory is opened. Must return `Ok` or `Err`, never panic.
 //!
@@ -16,7 +16,7 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
-use mpn_train::dataset::{generate, sha256_hex, DataPreset, Dataset, DatasetConfig, GenOptions};
+use mpn_data::{generate, sha256_hex, DataPreset, Dataset, DatasetConfig, GenOptions, NoProgress};
 use serde_json::Value;
 
 struct Template {
@@ -44,7 +44,7 @@ fn template() -> &'static Template {
             shard: None,
             force: false,
         };
-        generate(&src, &opts, &indicatif::ProgressBar::hidden()).expect("template generates");
+        generate(&src, &opts, &NoProgress).expect("template generates");
         Dataset::open(&src).expect("template opens");
         let read = |name: &str| std::fs::read(src.join(name)).expect("template file");
         let manifest: Value =
@@ -156,6 +156,6 @@ fuzz_target!(|data: &[u8]| {
             );
             let _ = all.scene(i, &cfg);
         }
-        let _ = d.split(mpn_train::dataset::DataSplit::Validation);
+        let _ = d.split(mpn_data::DataSplit::Validation);
     }
 });
