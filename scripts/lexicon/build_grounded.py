@@ -68,7 +68,8 @@ from instruct_lists import read_instruct  # noqa: E402
 
 FORMAT_VERSION = 1
 PINNED_MATPLOTLIB = "3.10.8"
-# sha256 of matplotlib/_color_data.py in matplotlib 3.10.8 (identical in every wheel).
+# sha256 of matplotlib/_color_data.py in matplotlib 3.10.8 (a pure-Python file; checked in
+# the manylinux x86_64 cp311 wheel).
 PINNED_COLOR_DATA_SHA256 = "93ec1d4e2e80ac9c64b2a05f313fbb532daa5b3f175f84e1e60b237f7d82c263"
 WORDNET_FILES = (
     "data.adj",
