@@ -1,0 +1,436 @@
+//! The im2col geometry, the column kernels (im2col, col2im, the stacked column matrix of
+//! the fused ops) and [`Im2Col`] / [`Col2Im`] as differentiable candle ops.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor, WithDType};
+use rayon::prelude::*;
+
+use super::{contiguous, Float};
+
+/// Geometry of an im2col / col2im transform on `(B, C, H, W)` images (dilation 1, one group).
+///
+/// The column matrix of `B` images has shape `(C·k_h·k_w, B·H_out·W_out)`: row
+/// `r = c·k_h·k_w + i·k_w + j`, column `b·N + oh·W_out + ow` holds
+/// `x[b, c, oh·stride + i − padding, ow·stride + j − padding]` (zero outside the image).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Im2ColGeometry {
+    /// Input channels `C`.
+    pub channels: usize,
+    /// Input height `H`.
+    pub height: usize,
+    /// Input width `W`.
+    pub width: usize,
+    /// Kernel height `k_h`.
+    pub kernel_h: usize,
+    /// Kernel width `k_w`.
+    pub kernel_w: usize,
+    /// Stride (both axes).
+    pub stride: usize,
+    /// Zero padding (both axes, both sides).
+    pub padding: usize,
+}
+
+impl Im2ColGeometry {
+    /// Output height `(H + 2p − k_h) / s + 1`.
+    pub fn out_h(&self) -> usize {
+        (self.height + 2 * self.padding - self.kernel_h) / self.stride + 1
+    }
+
+    /// Output width `(W + 2p − k_w) / s + 1`.
+    pub fn out_w(&self) -> usize {
+        (self.width + 2 * self.padding - self.kernel_w) / self.stride + 1
+    }
+
+    /// Rows of the column matrix, `K = C·k_h·k_w`.
+    pub fn rows(&self) -> usize {
+        self.channels * self.kernel_h * self.kernel_w
+    }
+
+    /// Floating-point operations (2 per multiply–add) of a convolution with `c_out` filters
+    /// over `batch` images, forward only.
+    pub fn flops(&self, batch: usize, c_out: usize) -> f64 {
+        2.0 * (batch * c_out * self.rows() * self.out_h() * self.out_w()) as f64
+    }
+
+    /// Output pixels per image, `N = H_out·W_out`.
+    pub(super) fn pixels(&self) -> usize {
+        self.out_h() * self.out_w()
+    }
+
+    /// Elements of one input image, `C·H·W`.
+    pub(super) fn image_len(&self) -> usize {
+        self.channels * self.height * self.width
+    }
+
+    pub(super) fn check(&self) -> candle_core::Result<()> {
+        if self.stride == 0 || self.kernel_h == 0 || self.kernel_w == 0 {
+            candle_core::bail!("im2col: stride and kernel must be positive, got {self:?}")
+        }
+        if self.channels == 0 || self.height == 0 || self.width == 0 {
+            candle_core::bail!("im2col: empty image, {self:?}")
+        }
+        if self.height + 2 * self.padding < self.kernel_h
+            || self.width + 2 * self.padding < self.kernel_w
+        {
+            candle_core::bail!("im2col: kernel larger than the padded input, {self:?}")
+        }
+        Ok(())
+    }
+
+    /// Batch size of an image tensor of this geometry.
+    pub(super) fn batch(&self, shape: &Shape) -> candle_core::Result<usize> {
+        let (b, c, h, w) = shape.dims4()?;
+        if (c, h, w) != (self.channels, self.height, self.width) {
+            candle_core::bail!("im2col: image {shape:?} does not match {self:?}")
+        }
+        Ok(b)
+    }
+}
+
+/// Output positions `o < out_n` whose input index `o·s + k − p` lies inside `0..len`, as
+/// `lo..hi` (one axis: `len` is `H` or `W`, `k` the kernel tap on that axis).
+fn valid_range(len: usize, out_n: usize, k: usize, s: usize, p: usize) -> (usize, usize) {
+    let lo = p.saturating_sub(k).div_ceil(s).min(out_n);
+    let hi = if len + p > k {
+        ((len + p - k - 1) / s + 1).min(out_n)
+    } else {
+        0
+    };
+    (lo, hi.max(lo))
+}
+
+/// Where row `r` of the column matrix meets an image: its kernel tap row `i`, the output
+/// columns `cols` whose input column lies inside the image (the first of them at input
+/// column `iw0`) and likewise the output rows `rows`. `None` when no output column does.
+struct RowSpan {
+    i: usize,
+    cols: std::ops::Range<usize>,
+    iw0: usize,
+    rows: std::ops::Range<usize>,
+}
+
+impl RowSpan {
+    fn of(g: &Im2ColGeometry, r: usize) -> Option<Self> {
+        let (s, p) = (g.stride, g.padding);
+        let (i, j) = ((r / g.kernel_w) % g.kernel_h, r % g.kernel_w);
+        let (lo, hi) = valid_range(g.width, g.out_w(), j, s, p);
+        if lo == hi {
+            return None;
+        }
+        let (oh_lo, oh_hi) = valid_range(g.height, g.out_h(), i, s, p);
+        Some(Self {
+            i,
+            cols: lo..hi,
+            iw0: lo * s + j - p,
+            rows: oh_lo..oh_hi,
+        })
+    }
+}
+
+/// Writes the `N` values of a column-matrix row with span `span` for the image `plane` into
+/// `dst` (pre-zeroed: padding positions are left untouched).
+fn im2col_block<T: Float>(plane: &[T], g: &Im2ColGeometry, span: &RowSpan, dst: &mut [T]) {
+    let (w, s, p, ow_n) = (g.width, g.stride, g.padding, g.out_w());
+    let len = span.cols.len();
+    for oh in span.rows.clone() {
+        let src = &plane[(oh * s + span.i - p) * w + span.iw0..];
+        let drow = &mut dst[oh * ow_n + span.cols.start..][..len];
+        if s == 1 {
+            drow.copy_from_slice(&src[..len]);
+        } else {
+            let src = &src[..(len - 1) * s + 1];
+            for (t, d) in drow.iter_mut().enumerate() {
+                *d = src[t * s];
+            }
+        }
+    }
+}
+
+/// Adds row `r` of the column matrix (`N` values in `src`) into its image `plane`.
+fn col2im_block<T: Float>(src: &[T], g: &Im2ColGeometry, r: usize, plane: &mut [T]) {
+    let Some(span) = RowSpan::of(g, r) else {
+        return;
+    };
+    let (w, s, p, ow_n) = (g.width, g.stride, g.padding, g.out_w());
+    let (iw0, len) = (span.iw0, span.cols.len());
+    for oh in span.rows {
+        let srow = &src[oh * ow_n..][..ow_n][span.cols.clone()];
+        let drow = &mut plane[(oh * s + span.i - p) * w..][..w];
+        if s == 1 {
+            for (d, v) in drow[iw0..iw0 + len].iter_mut().zip(srow) {
+                *d += *v;
+            }
+        } else {
+            for (d, v) in drow[iw0..].iter_mut().step_by(s).zip(srow) {
+                *d += *v;
+            }
+        }
+    }
+}
+
+/// im2col of the `bc` images in `x` (`(bc, C, H, W)`, contiguous) into `cols` (the
+/// `(K, bc·N)` matrix, pre-zeroed); parallel over rows when `par`.
+fn im2col_into<T: Float>(cols: &mut [T], x: &[T], bc: usize, g: &Im2ColGeometry, par: bool) {
+    let (hw, n) = (g.height * g.width, g.pixels());
+    if n == 0 || hw == 0 {
+        return;
+    }
+    let k2 = g.kernel_h * g.kernel_w;
+    let f = |(r, row): (usize, &mut [T])| {
+        let Some(span) = RowSpan::of(g, r) else {
+            return;
+        };
+        for (bi, dst) in row.chunks_exact_mut(n).enumerate() {
+            let plane = &x[(bi * g.channels + r / k2) * hw..][..hw];
+            im2col_block(plane, g, &span, dst);
+        }
+    };
+    if par {
+        cols.par_chunks_mut(bc * n).enumerate().for_each(f);
+    } else {
+        cols.chunks_mut(bc * n).enumerate().for_each(f);
+    }
+}
+
+/// col2im of a `(K, bc·N)` matrix into `dx` (`(bc, C, H, W)`, pre-zeroed); parallel over
+/// image planes when `par`.
+pub(super) fn col2im<T: Float>(cols: &[T], bc: usize, g: &Im2ColGeometry, dx: &mut [T], par: bool) {
+    let (hw, n) = (g.height * g.width, g.pixels());
+    if n == 0 || hw == 0 {
+        return;
+    }
+    let k2 = g.kernel_h * g.kernel_w;
+    let f = |(pi, plane): (usize, &mut [T])| {
+        let (bi, c) = (pi / g.channels, pi % g.channels);
+        for r in c * k2..(c + 1) * k2 {
+            col2im_block(&cols[(r * bc + bi) * n..][..n], g, r, plane);
+        }
+    };
+    if par {
+        dx.par_chunks_mut(hw).enumerate().for_each(f);
+    } else {
+        dx.chunks_mut(hw).enumerate().for_each(f);
+    }
+}
+
+/// The stacked column matrix `[im2col(x_1); …; im2col(x_t); 1ᵀ]` `(Σ K_i + 1, bc·N)` of the
+/// `bc` images in each `x_i` (whose convolutions share one output grid of `N` pixels); the
+/// row of ones multiplies the bias column of the stacked weight.
+pub(super) fn stacked_cols<T: Float>(inputs: &[(&[T], &Im2ColGeometry)], bc: usize) -> Vec<T> {
+    let bn = bc * inputs.first().map_or(0, |(_, g)| g.pixels());
+    let rows = inputs.iter().map(|(_, g)| g.rows()).sum::<usize>() + 1;
+    let mut cols = vec![T::default(); rows * bn];
+    let mut rest = &mut cols[..];
+    for (x, g) in inputs {
+        let (part, tail) = rest.split_at_mut(g.rows() * bn);
+        im2col_into(part, x, bc, g, false);
+        rest = tail;
+    }
+    rest.fill(T::one());
+    cols
+}
+
+/// `im2col` as a differentiable candle op: `(B, C, H, W)` images → the
+/// `(C·k_h·k_w, B·H_out·W_out)` column matrix. Its backward pass is [`Col2Im`].
+/// CPU only, f32/f64.
+#[derive(Debug, Clone, Copy)]
+pub struct Im2Col(pub Im2ColGeometry);
+
+/// `col2im`, the adjoint of [`Im2Col`]: `(C·k_h·k_w, B·H_out·W_out)` → `(B, C, H, W)`,
+/// summing overlapping patches. Its backward pass is [`Im2Col`]. CPU only, f32/f64.
+#[derive(Debug, Clone, Copy)]
+pub struct Col2Im(pub Im2ColGeometry);
+
+impl CustomOp1 for Im2Col {
+    fn name(&self) -> &'static str {
+        "mpn-im2col"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = &self.0;
+        g.check()?;
+        let b = g.batch(l.shape())?;
+        let shape = Shape::from((g.rows(), b * g.pixels()));
+        let out = with_float!(self.name(), s.dtype(), T => {
+            let x = contiguous::<T>(s, l, self.name())?;
+            let mut cols = vec![T::default(); b * g.rows() * g.pixels()];
+            im2col_into(&mut cols, x, b, g, true);
+            T::to_cpu_storage_owned(cols)
+        });
+        Ok((out, shape))
+    }
+
+    fn bwd(&self, _: &Tensor, _: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(grad.contiguous()?.apply_op1(Col2Im(self.0))?))
+    }
+}
+
+impl CustomOp1 for Col2Im {
+    fn name(&self) -> &'static str {
+        "mpn-col2im"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = &self.0;
+        g.check()?;
+        let (r, bn) = l.shape().dims2()?;
+        let n = g.pixels();
+        if r != g.rows() || n == 0 || bn % n != 0 {
+            candle_core::bail!("col2im: input {:?} does not match {g:?}", l.shape())
+        }
+        let b = bn / n;
+        let out = with_float!(self.name(), s.dtype(), T => {
+            let cols = contiguous::<T>(s, l, self.name())?;
+            let mut dx = vec![T::default(); b * g.image_len()];
+            col2im(cols, b, g, &mut dx, true);
+            T::to_cpu_storage_owned(dx)
+        });
+        Ok((out, Shape::from((b, g.channels, g.height, g.width))))
+    }
+
+    fn bwd(&self, _: &Tensor, _: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(grad.contiguous()?.apply_op1(Im2Col(self.0))?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn geometry_matches_candle_formula() {
+        let g = Im2ColGeometry {
+            channels: 2,
+            height: 7,
+            width: 6,
+            kernel_h: 3,
+            kernel_w: 3,
+            stride: 2,
+            padding: 1,
+        };
+        assert_eq!((g.out_h(), g.out_w()), (4, 3));
+        assert_eq!(g.rows(), 18);
+        assert_eq!(g.flops(2, 5), 2.0 * (2 * 5 * 18 * 12) as f64);
+    }
+
+    #[test]
+    fn im2col_small_by_hand() -> candle_core::Result<()> {
+        // 1×1×3×3 input 1..9, 2×2 kernel, stride 1, no padding → 4 rows × 4 columns.
+        let x = Tensor::arange(1f32, 10., &Device::Cpu)?.reshape((1, 1, 3, 3))?;
+        let g = Im2ColGeometry {
+            channels: 1,
+            height: 3,
+            width: 3,
+            kernel_h: 2,
+            kernel_w: 2,
+            stride: 1,
+            padding: 0,
+        };
+        let cols = x.apply_op1(Im2Col(g))?.to_vec2::<f32>()?;
+        assert_eq!(
+            cols,
+            vec![
+                vec![1., 2., 4., 5.],
+                vec![2., 3., 5., 6.],
+                vec![4., 5., 7., 8.],
+                vec![5., 6., 8., 9.],
+            ]
+        );
+        Ok(())
+    }
+
+    /// The column matrix straight from the formula in [`Im2ColGeometry`]'s docs.
+    fn reference_cols(x: &[f64], b: usize, g: &Im2ColGeometry) -> Vec<f64> {
+        let (oh_n, ow_n) = (g.out_h(), g.out_w());
+        let n = oh_n * ow_n;
+        let mut cols = vec![0.0; g.rows() * b * n];
+        for r in 0..g.rows() {
+            let (c, i, j) = (
+                r / (g.kernel_h * g.kernel_w),
+                (r / g.kernel_w) % g.kernel_h,
+                r % g.kernel_w,
+            );
+            for bi in 0..b {
+                for oh in 0..oh_n {
+                    for ow in 0..ow_n {
+                        let (ih, iw) = (oh * g.stride + i, ow * g.stride + j);
+                        let inside = (g.padding..g.padding + g.height).contains(&ih)
+                            && (g.padding..g.padding + g.width).contains(&iw);
+                        if inside {
+                            let src = ((bi * g.channels + c) * g.height + ih - g.padding) * g.width
+                                + iw
+                                - g.padding;
+                            cols[r * b * n + bi * n + oh * ow_n + ow] = x[src];
+                        }
+                    }
+                }
+            }
+        }
+        cols
+    }
+
+    #[test]
+    fn im2col_matches_the_formula_on_both_paths() {
+        // The op (parallel) and the fused ops' stacked columns (sequential) share one kernel;
+        // both must match the per-element formula for every stride, padding and kernel.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..200 {
+            let g = Im2ColGeometry {
+                channels: rng.random_range(1..=3),
+                height: rng.random_range(1..=9),
+                width: rng.random_range(1..=9),
+                kernel_h: rng.random_range(1..=3),
+                kernel_w: rng.random_range(1..=3),
+                stride: rng.random_range(1..=3),
+                padding: rng.random_range(0..=2),
+            };
+            if g.check().is_err() {
+                continue;
+            }
+            let b = rng.random_range(1..=3);
+            let x: Vec<f64> = (0..b * g.image_len())
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let want = reference_cols(&x, b, &g);
+            let t =
+                Tensor::from_slice(&x, (b, g.channels, g.height, g.width), &Device::Cpu).unwrap();
+            let op = t.apply_op1(Im2Col(g)).unwrap().flatten_all().unwrap();
+            assert_eq!(op.to_vec1::<f64>().unwrap(), want, "{g:?}");
+            let stacked = stacked_cols(&[(&x, &g)], b);
+            let (cols, ones) = stacked.split_at(want.len());
+            assert_eq!(cols, want.as_slice(), "{g:?}");
+            assert!(ones.iter().all(|v| *v == 1.0));
+        }
+    }
+
+    #[test]
+    fn col2im_is_the_adjoint_of_im2col() -> candle_core::Result<()> {
+        // <im2col(x), c> == <x, col2im(c)> for random x, c.
+        let dev = Device::Cpu;
+        let g = Im2ColGeometry {
+            channels: 3,
+            height: 5,
+            width: 7,
+            kernel_h: 3,
+            kernel_w: 2,
+            stride: 2,
+            padding: 1,
+        };
+        let x = Tensor::randn(0f64, 1., (2, 3, 5, 7), &dev)?;
+        let c = Tensor::randn(0f64, 1., (g.rows(), 2 * g.out_h() * g.out_w()), &dev)?;
+        let lhs = (x.apply_op1(Im2Col(g))? * &c)?
+            .sum_all()?
+            .to_scalar::<f64>()?;
+        let rhs = (x * c.apply_op1(Col2Im(g))?)?
+            .sum_all()?
+            .to_scalar::<f64>()?;
+        assert!(
+            (lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0),
+            "{lhs} vs {rhs}"
+        );
+        Ok(())
+    }
+}

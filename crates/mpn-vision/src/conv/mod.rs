@@ -1,0 +1,118 @@
+//! Fast 2-D convolution for candle's CPU backend: im2col + matmul, as candle custom ops.
+//!
+//! candle 0.11's CPU `conv2d` — and even more its backward pass, which goes through
+//! `conv_transpose2d` and a transposed `conv2d` — runs far below the speed of its matmul.
+//! [`conv2d_sum`] computes `[relu](Σ_i conv2d(x_i, w_i) + bias)` for one or two inputs that
+//! land on the same output grid as a single candle custom op ([`CustomOp2`] / [`CustomOp3`])
+//! on the inputs and one stacked weight `W = [W_1 | W_2 | bias]` `(C_out, K + 1)`
+//! (`K = Σ C_in,i·k_h,i·k_w,i`; the bias multiplies a row of ones):
+//!
+//! ```text
+//! forward, per chunk of images b ∈ [b0, b0 + bc), chunks in parallel (rayon):
+//!   cols = [im2col(x_1[chunk]); im2col(x_2[chunk]); 1ᵀ]    (K + 1, bc·N),  N = H_out·W_out
+//!   y    = W @ cols                                        (C_out, bc·N)   candle matmul (gemm)
+//!   out[chunk] = [relu](y) reordered to (bc, C_out, H_out, W_out)
+//! backward, per chunk:
+//!   dy'  = [out > 0 ⊙] dy[chunk] as (C_out, bc·N)
+//!   dWᵀ += cols @ dy'ᵀ                                     (K + 1, C_out)  (cols recomputed)
+//!   dx_i[chunk] = col2im(W_iᵀ @ dy')
+//! ```
+//!
+//! Chunks hold about [`CHUNK_BYTES`] of columns, so the column matrix stays in the core's L2
+//! cache, and there are at least two per thread. The columns are recomputed in the backward
+//! pass instead of being stored, so the op keeps no large buffers alive; none of the
+//! intermediates enters candle's autograd graph (whose accumulation would add passes over
+//! them). The gradients themselves are not differentiable again (first order only).
+//!
+//! [`conv2d_fused`] (one input, bias, optional ReLU) and [`conv2d`] (candle's signature) are
+//! the one-input cases. [`residual_block`] runs a whole residual block — conv1 + ReLU, then
+//! conv2 + 1×1 shortcut + biases + ReLU as one stacked matmul — per chunk in one op, keeping
+//! `h` for its backward pass. [`Im2Col`] and [`Col2Im`] are also exposed as differentiable custom
+//! ops on the whole batch (each the other's backward pass). Only the CPU device with f32 or
+//! f64 runs the custom ops; other devices and dtypes fall back to candle's `conv2d`.
+//!
+//! Files: `im2col` (geometry and the column kernels), `chunk` (batch chunks and the layout
+//! changes between matmul results and images), `sum` ([`conv2d_sum`] and its one-input
+//! forms), `block` ([`residual_block`]), `cat` ([`cat_channels`]); this one holds the
+//! plumbing they share (element types, CPU slices, the dtype dispatch).
+//!
+//! [`CustomOp2`]: candle_core::CustomOp2
+//! [`CustomOp3`]: candle_core::CustomOp3
+
+use candle_core::{CpuStorage, DType, Layout, Tensor, WithDType};
+
+/// Runs `$body` with the type alias `$t` set to the element type of `$dtype` (f32 or f64);
+/// any other dtype is an error naming the op `$op`. The one dtype dispatch of every op here.
+macro_rules! with_float {
+    ($op:expr, $dtype:expr, $t:ident => $body:expr) => {
+        match $dtype {
+            candle_core::DType::F32 => {
+                type $t = f32;
+                $body
+            }
+            candle_core::DType::F64 => {
+                type $t = f64;
+                $body
+            }
+            dt => candle_core::bail!("{}: unsupported dtype {:?}", $op, dt),
+        }
+    };
+}
+
+mod block;
+mod cat;
+mod chunk;
+mod im2col;
+mod sum;
+
+pub use block::{residual_block, BlockWeights};
+pub use cat::cat_channels;
+pub use chunk::CHUNK_BYTES;
+pub use im2col::{Col2Im, Im2Col, Im2ColGeometry};
+pub use sum::{conv2d, conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
+
+/// Element types the custom ops support.
+trait Float: WithDType + Copy + Send + Sync + std::ops::AddAssign + Default + PartialOrd {}
+impl Float for f32 {}
+impl Float for f64 {}
+
+/// Whether `t`'s device and dtype run the custom ops (the CPU with f32 or f64); everything
+/// else takes candle's own ops.
+fn runs_custom_ops(t: &Tensor) -> bool {
+    t.device().is_cpu() && matches!(t.dtype(), DType::F32 | DType::F64)
+}
+
+/// The contiguous slice of a CPU storage, or an error.
+fn contiguous<'a, T: Float>(
+    s: &'a CpuStorage,
+    l: &Layout,
+    op: &str,
+) -> candle_core::Result<&'a [T]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&s.as_slice::<T>()?[a..b]),
+        None => candle_core::bail!("{op}: input must be contiguous"),
+    }
+}
+
+/// Runs `f` on the contiguous CPU data of `t`.
+fn with_slice<T: Float, R>(t: &Tensor, f: impl FnOnce(&[T]) -> R) -> candle_core::Result<R> {
+    let t = t.contiguous()?;
+    let (st, l) = t.storage_and_layout();
+    match &*st {
+        candle_core::Storage::Cpu(cs) => Ok(f(contiguous::<T>(cs, l, "mpn-conv")?)),
+        _ => candle_core::bail!("mpn-conv: CPU tensors only"),
+    }
+}
+
+/// Borrows the contiguous CPU slices of several tensors at once.
+fn slices_of<'a, T: Float>(
+    guards: &'a [(candle_core::StorageRef<'a>, &'a Layout)],
+) -> candle_core::Result<Vec<&'a [T]>> {
+    guards
+        .iter()
+        .map(|(st, l)| match &**st {
+            candle_core::Storage::Cpu(cs) => contiguous::<T>(cs, l, "mpn-conv2d"),
+            _ => candle_core::bail!("mpn-conv2d: CPU tensors only"),
+        })
+        .collect()
+}
