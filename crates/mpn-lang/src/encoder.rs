@@ -1,15 +1,18 @@
 //! The `SentenceEncoder` seam and the n-gram CNN sentence encoder.
 
 use crate::{Error, Result};
-use candle_core::{DType, Module, ModuleT, Tensor};
-use candle_nn::{Dropout, Linear, VarBuilder};
+use candle_core::{DType, Module, Tensor};
+use candle_nn::{Linear, VarBuilder};
+use mpn_nn::{DropoutRng, SeededDropout};
 use serde::{Deserialize, Serialize};
 
 /// Token ids → sentence embedding.
 pub trait SentenceEncoder {
     /// `ids`: `(B, l_s)` u32 token ids (see [`crate::Tokenizer`]). Returns the sentence
-    /// embedding `(B, e_s)` with `e_s = self.dim()`. Dropout is active only when `train`.
-    fn encode_t(&self, ids: &Tensor, train: bool) -> Result<Tensor>;
+    /// embedding `(B, e_s)` with `e_s = self.dim()`. `train = Some(rng)` is training mode:
+    /// dropout is on and draws its masks from `rng` (the caller's seeded stream, so runs
+    /// are reproducible); `None` is evaluation.
+    fn encode_t(&self, ids: &Tensor, train: Option<&DropoutRng>) -> Result<Tensor>;
 
     /// `e_s`, the width of the sentence embedding.
     fn dim(&self) -> usize;
@@ -163,7 +166,7 @@ pub struct NgramCnn {
     cfg: NgramCnnConfig,
     embeddings: Tensor,
     banks: Vec<NgramBank>,
-    dropout: Dropout,
+    dropout: SeededDropout,
     proj: Linear,
 }
 
@@ -213,7 +216,7 @@ impl NgramCnn {
             cfg: cfg.clone(),
             embeddings,
             banks,
-            dropout: Dropout::new(cfg.dropout),
+            dropout: SeededDropout::new(cfg.dropout)?,
             proj,
         })
     }
@@ -283,14 +286,8 @@ impl NgramCnn {
 }
 
 impl SentenceEncoder for NgramCnn {
-    fn encode_t(&self, ids: &Tensor, train: bool) -> Result<Tensor> {
-        let f = self.features(ids)?;
-        // candle's dropout draws a mask even for p = 0: skip it.
-        let f = if train && self.cfg.dropout > 0.0 {
-            self.dropout.forward_t(&f, true)?
-        } else {
-            f
-        };
+    fn encode_t(&self, ids: &Tensor, train: Option<&DropoutRng>) -> Result<Tensor> {
+        let f = self.dropout.forward(&self.features(ids)?, train)?;
         Ok(self.cfg.activation.apply(&self.proj.forward(&f)?)?)
     }
 
@@ -299,10 +296,12 @@ impl SentenceEncoder for NgramCnn {
     }
 }
 
-impl ModuleT for NgramCnn {
-    /// [`SentenceEncoder::encode_t`] with candle's error type.
-    fn forward_t(&self, ids: &Tensor, train: bool) -> candle_core::Result<Tensor> {
-        self.encode_t(ids, train).map_err(|e| match e {
+/// The evaluation pass ([`SentenceEncoder::encode_t`] without dropout) with candle's error
+/// type. candle's blanket `ModuleT` over it ignores its `train` flag: training mode needs a
+/// [`DropoutRng`], so it goes through `encode_t`.
+impl Module for NgramCnn {
+    fn forward(&self, ids: &Tensor) -> candle_core::Result<Tensor> {
+        self.encode_t(ids, None).map_err(|e| match e {
             Error::Candle(e) => e,
             other => candle_core::Error::Msg(other.to_string()),
         })

@@ -108,6 +108,10 @@ pub enum Error {
     /// A tensor operation failed inside candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
+
+    /// The seeded dropout failed (e.g. its RNG stream was poisoned by a panic).
+    #[error(transparent)]
+    Dropout(#[from] mpn_nn::Error),
 }
 
 /// `Result` with this crate's [`Error`].

@@ -28,7 +28,8 @@
 //!   `n × l_w` slide over the token axis (full embedding width, stride 1, no padding:
 //!   `l_s − n + 1` positions, computed as one matmul over the stacked windows), followed by
 //!   ReLU and a max over time. The `filters · |widths|` pooled features are concatenated,
-//!   dropout is applied in training mode, and one perceptron (linear + [`Activation`], ReLU
+//!   dropout is applied in training mode (masks from the caller's seeded
+//!   [`mpn_nn::DropoutRng`]), and one perceptron (linear + [`Activation`], ReLU
 //!   by default) maps them to `e_s`. Weight names: `ngram{n}.weight` `(filters, n, l_w)`,
 //!   `ngram{n}.bias`, `proj.weight` `(e_s, filters·|widths|)`, `proj.bias`.
 //!
@@ -70,7 +71,7 @@
 //!     tok.embedding_matrix(&glove, &dev)?,
 //!     VarBuilder::from_varmap(&vm, DType::F32, &dev),
 //! )?;
-//! let e_s = cnn.encode_t(&ids, false)?; // (1, 32)
+//! let e_s = cnn.encode_t(&ids, None)?; // (1, 32): evaluation, no dropout
 //! # Ok(()) }
 //! ```
 

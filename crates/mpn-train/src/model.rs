@@ -13,15 +13,12 @@
 //! out in normalized space and mapping back is exact, and the loss is well scaled across
 //! joints and the gripper.
 
-use std::sync::Mutex;
-
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use mpn_dmp::{Dmp, DmpConfig, DmpParams};
 use mpn_lang::{NgramCnn, NgramCnnConfig, SentenceEncoder};
+use mpn_nn::{DropoutRng, SeededDropout};
 use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::{Result, TrainError};
@@ -258,37 +255,25 @@ impl MpnConfig {
     }
 }
 
-/// Inverted dropout whose masks come from a seeded ChaCha RNG the model owns (candle's CPU
-/// RNG cannot be seeded), so training runs and MC passes are reproducible.
-struct SeededDropout {
-    p: f32,
-    rng: std::sync::Arc<Mutex<ChaCha8Rng>>,
+/// One of the network's own dropouts (on h, in the heads, on e_s and e).
+fn dropout(p: f32) -> Result<SeededDropout> {
+    SeededDropout::new(p).map_err(nn_error)
 }
 
-impl SeededDropout {
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        if !train || self.p == 0.0 {
-            return Ok(x.clone());
-        }
-        let keep = 1.0 - self.p;
-        let n = x.elem_count();
-        let mask: Vec<f32> = {
-            let mut rng = self.rng.lock().map_err(|_| TrainError::InvalidArgument {
-                what: "dropout",
-                message: "RNG lock poisoned".into(),
-            })?;
-            (0..n)
-                .map(|_| {
-                    if rng.random::<f32>() < keep {
-                        1.0 / keep
-                    } else {
-                        0.0
-                    }
-                })
-                .collect()
-        };
-        let mask = Tensor::from_vec(mask, x.dims(), x.device())?.to_dtype(x.dtype())?;
-        Ok((x * mask)?)
+/// `d` on `x`, masks from the model's stream when `train` is `Some`.
+fn drop_t(d: &SeededDropout, x: &Tensor, train: Option<&DropoutRng>) -> Result<Tensor> {
+    d.forward(x, train).map_err(nn_error)
+}
+
+/// A dropout failure as this crate's error (a poisoned stream reads as before the move to
+/// `mpn-nn`: an invalid `dropout`).
+fn nn_error(e: mpn_nn::Error) -> TrainError {
+    match e {
+        mpn_nn::Error::Candle(e) => TrainError::Candle(e),
+        other => TrainError::InvalidArgument {
+            what: "dropout",
+            message: other.to_string(),
+        },
     }
 }
 
@@ -314,9 +299,9 @@ impl Mlp {
         })
     }
 
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+    fn forward_t(&self, x: &Tensor, train: Option<&DropoutRng>) -> Result<Tensor> {
         let h = self.l1.forward(x)?.relu()?;
-        let h = self.dropout.forward_t(&h, train)?;
+        let h = drop_t(&self.dropout, &h, train)?;
         Ok(self.l2.forward(&h)?)
     }
 }
@@ -353,7 +338,9 @@ pub struct Mpn {
     weights_head: Mlp,
     goal_head: Mlp,
     dmp: Dmp,
-    rng: std::sync::Arc<Mutex<ChaCha8Rng>>,
+    /// The one stream every dropout of the network (encoders included) draws its masks
+    /// from, in the order of the forward pass.
+    rng: DropoutRng,
 }
 
 impl Mpn {
@@ -366,24 +353,18 @@ impl Mpn {
         let vision = ResidualEncoder::new(&cfg.vision, vb.pp("vision"))?;
         let shared = candle_nn::linear(vision.out_dim(), cfg.hidden, vb.pp("shared"))?;
         let k = cfg.dmp.basis;
-        let rng = std::sync::Arc::new(Mutex::new(ChaCha8Rng::seed_from_u64(0)));
-        let drop_p = |p: f32| SeededDropout {
-            p,
-            rng: rng.clone(),
-        };
-        let drop = || drop_p(cfg.dropout);
         let weights_head = Mlp::new(
             cfg.hidden,
             cfg.head_hidden,
             DOFS * k,
-            drop(),
+            dropout(cfg.dropout)?,
             vb.pp("weights_head"),
         )?;
         let goal_head = Mlp::new(
             cfg.hidden,
             cfg.head_hidden,
             DOFS,
-            drop(),
+            dropout(cfg.dropout)?,
             vb.pp("goal_head"),
         )?;
         let mut dmp = Dmp::new(cfg.dmp.dmp_config(), vb.device(), DType::F32)?;
@@ -394,22 +375,20 @@ impl Mpn {
             language,
             vision,
             shared,
-            dropout: drop(),
-            sentence_dropout: drop_p(cfg.sentence_dropout),
-            embedding_dropout: drop_p(cfg.embedding_dropout),
+            dropout: dropout(cfg.dropout)?,
+            sentence_dropout: dropout(cfg.sentence_dropout)?,
+            embedding_dropout: dropout(cfg.embedding_dropout)?,
             weights_head,
             goal_head,
             dmp,
-            rng,
+            rng: DropoutRng::new(0),
         })
     }
 
     /// Reseeds the dropout RNG: the trainer does so before every step and MC sampling
     /// before every batch, so stochastic passes are reproducible.
     pub fn reseed(&self, seed: u64) {
-        if let Ok(mut r) = self.rng.lock() {
-            *r = ChaCha8Rng::seed_from_u64(seed);
-        }
+        self.rng.reseed(seed);
     }
 
     /// The configuration.
@@ -422,15 +401,17 @@ impl Mpn {
         &self.dmp
     }
 
-    /// DMP parameters only (no rollout). `train` turns dropout on (training and MC passes).
+    /// DMP parameters only (no rollout). `train` turns dropout on (training and MC passes),
+    /// every mask drawn from the model's seeded stream (see [`Mpn::reseed`]).
     pub fn params_t(&self, input: &MpnInput, train: bool) -> Result<(Tensor, Tensor)> {
         let b = input.images.dims().first().copied().unwrap_or(0);
+        let train = train.then_some(&self.rng);
         let e_s = self.language.encode_t(&input.tokens, train)?;
-        let e_s = self.sentence_dropout.forward_t(&e_s, train)?;
+        let e_s = drop_t(&self.sentence_dropout, &e_s, train)?;
         let e = self.vision.encode_t(&input.images, &e_s, train)?;
-        let e = self.embedding_dropout.forward_t(&e, train)?;
+        let e = drop_t(&self.embedding_dropout, &e, train)?;
         let h = self.shared.forward(&e)?.relu()?;
-        let h = self.dropout.forward_t(&h, train)?;
+        let h = drop_t(&self.dropout, &h, train)?;
         let weights =
             (self
                 .weights_head

@@ -10,6 +10,7 @@
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use mpn_nn::DropoutRng;
 use mpn_vision::conv::{conv2d_fused, ConvOptions, Im2ColGeometry};
 use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
 use rand::{Rng, SeedableRng};
@@ -95,12 +96,13 @@ fn encoder_step(c: &mut Criterion) {
                 .unwrap();
         let img = seeded(&[BATCH, 3, hw, hw], 1, 1.0);
         let s = seeded(&[BATCH, cfg.sentence_dim], 2, 1.0);
+        let rng = DropoutRng::new(0);
         g.bench_function(BenchmarkId::new("fwd", hw), |b| {
-            b.iter(|| enc.encode_t(&img, &s, false).unwrap())
+            b.iter(|| enc.encode_t(&img, &s, None).unwrap())
         });
         g.bench_function(BenchmarkId::new("fwd_bwd", hw), |b| {
             b.iter(|| {
-                let e = enc.encode_t(&img, &s, true).unwrap();
+                let e = enc.encode_t(&img, &s, Some(&rng)).unwrap();
                 e.sqr().unwrap().mean_all().unwrap().backward().unwrap()
             })
         });

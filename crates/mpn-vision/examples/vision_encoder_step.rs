@@ -4,6 +4,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
+use mpn_nn::DropoutRng;
 use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
 use std::time::Instant;
 
@@ -53,9 +54,10 @@ fn main() -> anyhow::Result<()> {
         let enc = ResidualEncoder::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
         let img = Tensor::randn(0f32, 1., (32, 3, hw, hw), &dev)?;
         let s = Tensor::randn(0f32, 1., (32, cfg.sentence_dim), &dev)?;
-        let fwd = best_ms(12, || Ok(enc.encode_t(&img, &s, false).map(|_| ())?))?;
+        let rng = DropoutRng::new(0);
+        let fwd = best_ms(12, || Ok(enc.encode_t(&img, &s, None).map(|_| ())?))?;
         let step = best_ms(12, || {
-            let e = enc.encode_t(&img, &s, true)?;
+            let e = enc.encode_t(&img, &s, Some(&rng))?;
             e.sqr()?.mean_all()?.backward()?;
             Ok(())
         })?;

@@ -4,16 +4,24 @@ use crate::conv::{
     cat_channels, conv2d_fused, residual_block, BlockWeights, ConvInput, ConvOptions,
 };
 use crate::{Error, Result};
-use candle_core::{Module, ModuleT, Tensor};
-use candle_nn::{Dropout, Linear, VarBuilder};
+use candle_core::{Module, Tensor};
+use candle_nn::{Linear, VarBuilder};
+use mpn_nn::{DropoutRng, SeededDropout};
 use serde::{Deserialize, Serialize};
 
 /// Encodes an image, conditioned on a sentence embedding, into a task embedding.
 pub trait ImageEncoder {
     /// `image`: `(B, C, H, W)` f32, already normalised (see [`crate::normalize_batch_hwc_u8`]);
     /// `sentence`: `(B, e_s)` sentence embedding. Returns the task embedding `(B, E)` with
-    /// `E = self.out_dim()`. Dropout is active only when `train` is true.
-    fn encode_t(&self, image: &Tensor, sentence: &Tensor, train: bool) -> Result<Tensor>;
+    /// `E = self.out_dim()`. `train = Some(rng)` is training mode: dropout is on and draws
+    /// its masks from `rng` (the caller's seeded stream, so runs are reproducible); `None`
+    /// is evaluation.
+    fn encode_t(
+        &self,
+        image: &Tensor,
+        sentence: &Tensor,
+        train: Option<&DropoutRng>,
+    ) -> Result<Tensor>;
 
     /// `E`, the width of the task embedding.
     fn out_dim(&self) -> usize;
@@ -319,7 +327,7 @@ pub struct ResidualEncoder {
     sentence_map: Option<Linear>,
     blocks: Vec<ResidualBlock>,
     film: Vec<Linear>,
-    dropout: Dropout,
+    dropout: SeededDropout,
     head: Linear,
 }
 
@@ -357,7 +365,7 @@ impl ResidualEncoder {
             sentence_map,
             blocks,
             film,
-            dropout: Dropout::new(cfg.dropout),
+            dropout: SeededDropout::new(cfg.dropout)?,
             head,
         })
     }
@@ -450,14 +458,15 @@ fn spatial_soft_argmax(x: &Tensor) -> Result<Tensor> {
 }
 
 impl ImageEncoder for ResidualEncoder {
-    fn encode_t(&self, image: &Tensor, sentence: &Tensor, train: bool) -> Result<Tensor> {
-        let f = self.features(image, sentence)?;
-        // candle's dropout draws a mask even for p = 0: skip it.
-        let f = if train && self.cfg.dropout > 0.0 {
-            self.dropout.forward_t(&f, true)?
-        } else {
-            f
-        };
+    fn encode_t(
+        &self,
+        image: &Tensor,
+        sentence: &Tensor,
+        train: Option<&DropoutRng>,
+    ) -> Result<Tensor> {
+        let f = self
+            .dropout
+            .forward(&self.features(image, sentence)?, train)?;
         Ok(self.head.forward(&f)?)
     }
 

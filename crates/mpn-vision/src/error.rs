@@ -8,6 +8,10 @@ pub enum Error {
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
 
+    /// The seeded dropout failed (e.g. its RNG stream was poisoned by a panic).
+    #[error(transparent)]
+    Dropout(#[from] mpn_nn::Error),
+
     /// A tensor argument has the wrong shape.
     #[error("{what}: expected shape {expected}, got {got:?}")]
     Shape {

@@ -4,6 +4,7 @@ use crate::{glove, tokenizer};
 use candle_core::{DType, Device, ModuleT, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mpn_lang::{Error, NgramCnn, NgramCnnConfig, SentenceEncoder};
+use mpn_nn::DropoutRng;
 
 fn build(cfg: &NgramCnnConfig) -> (VarMap, NgramCnn) {
     let vm = VarMap::new();
@@ -34,7 +35,7 @@ fn shapes_for_every_preset() {
         let x = ids(&SENTENCES);
         assert_eq!(enc.sentence_matrix(&x).unwrap().dims(), &[3, 15, 50]);
         assert_eq!(enc.features(&x).unwrap().dims(), &[3, cfg.pooled_dim()]);
-        let e = enc.encode_t(&x, false).unwrap();
+        let e = enc.encode_t(&x, None).unwrap();
         assert_eq!(e.dims(), &[3, cfg.out_dim]);
         assert_eq!(enc.dim(), cfg.out_dim);
         assert_eq!(enc.forward_t(&x, false).unwrap().dims(), e.dims());
@@ -46,7 +47,8 @@ fn every_parameter_gets_a_gradient_and_the_embeddings_none() {
     let cfg = NgramCnnConfig::tiny();
     let (vm, enc) = build(&cfg);
     let x = ids(&SENTENCES);
-    let e = enc.encode_t(&x, true).unwrap();
+    let rng = DropoutRng::new(0);
+    let e = enc.encode_t(&x, Some(&rng)).unwrap();
     let grads = e.sqr().unwrap().mean_all().unwrap().backward().unwrap();
     let data = vm.data().lock().unwrap();
     assert_eq!(
@@ -107,9 +109,15 @@ fn dropout_only_in_training_and_sentences_differ() {
             .to_scalar::<f32>()
             .unwrap()
     };
-    let a = enc.encode_t(&x, false).unwrap();
-    assert_eq!(diff(&a, &enc.encode_t(&x, false).unwrap()), 0.0);
-    assert!(diff(&a, &enc.encode_t(&x, true).unwrap()) > 0.0);
+    let a = enc.encode_t(&x, None).unwrap();
+    assert_eq!(diff(&a, &enc.encode_t(&x, None).unwrap()), 0.0);
+    let rng = DropoutRng::new(5);
+    let t = enc.encode_t(&x, Some(&rng)).unwrap();
+    assert!(diff(&a, &t) > 0.0);
+    // The masks come from the caller's stream: the same seed gives the same output.
+    assert!(diff(&t, &enc.encode_t(&x, Some(&rng)).unwrap()) > 0.0);
+    rng.reseed(5);
+    assert_eq!(diff(&t, &enc.encode_t(&x, Some(&rng)).unwrap()), 0.0);
     let rows = a.to_vec2::<f32>().unwrap();
     assert_ne!(rows[0], rows[1]);
 }
@@ -119,17 +127,17 @@ fn bad_ids_are_errors() {
     let (_vm, enc) = build(&NgramCnnConfig::tiny());
     let short = Tensor::zeros((2, 10), DType::U32, &Device::Cpu).unwrap();
     assert!(matches!(
-        enc.encode_t(&short, false),
+        enc.encode_t(&short, None),
         Err(Error::Shape { what: "ids", .. })
     ));
     let floats = Tensor::zeros((2, 15), DType::F32, &Device::Cpu).unwrap();
     assert!(matches!(
-        enc.encode_t(&floats, false),
+        enc.encode_t(&floats, None),
         Err(Error::Shape { .. })
     ));
     let big = Tensor::full(u32::MAX, (1, 15), &Device::Cpu).unwrap();
     assert!(matches!(
-        enc.encode_t(&big, false),
+        enc.encode_t(&big, None),
         Err(Error::TokenId { .. })
     ));
     let vm = VarMap::new();

@@ -100,6 +100,35 @@ fn an_interrupted_and_resumed_run_continues_where_it_stopped() {
 }
 
 #[test]
+fn encoder_dropout_draws_from_the_seeded_stream() {
+    // Non-zero dropout in both encoders: two runs with the same seed end with the same
+    // weights, and the dropout really acts (the weights differ from a run without it).
+    let tmp = tempfile::tempdir().unwrap();
+    let d = data(&tmp.path().join("data"));
+    let dropout = [
+        "train.epochs=1",
+        "train.batch_size=4",
+        "model.language.dropout=0.3",
+        "model.vision.dropout=0.3",
+    ];
+    let weights = |name: &str, overrides: &[&str]| {
+        let out = tmp.path().join(name);
+        let s = run(&d, &out, overrides, false, None).unwrap();
+        assert!(s.steps >= 3, "{} steps", s.steps);
+        std::fs::read(out.join("model.safetensors")).unwrap()
+    };
+    let a = weights("a", &dropout);
+    assert!(
+        a == weights("b", &dropout),
+        "the same seed must give byte-identical weights with encoder dropout on"
+    );
+    assert!(
+        a != weights("off", &dropout[..2]),
+        "encoder dropout had no effect"
+    );
+}
+
+#[test]
 fn a_second_run_into_the_same_directory_needs_resume() {
     let tmp = tempfile::tempdir().unwrap();
     let d = data(&tmp.path().join("data"));

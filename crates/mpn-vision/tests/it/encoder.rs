@@ -2,6 +2,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
+use mpn_nn::DropoutRng;
 use mpn_vision::{
     normalize_batch_hwc_u8, Error, ImageEncoder, Normalization, Pooling, ResidualEncoder,
     ResidualEncoderConfig,
@@ -48,7 +49,7 @@ fn output_shape_for_both_poolings_and_odd_sizes() {
         cfg.image_width = 34;
         let (_vm, enc) = build(&cfg);
         let (img, s) = inputs(&cfg, 3);
-        let e = enc.encode_t(&img, &s, false).unwrap();
+        let e = enc.encode_t(&img, &s, None).unwrap();
         assert_eq!(e.dims(), &[3, cfg.out_dim]);
         assert_eq!(enc.out_dim(), cfg.out_dim);
         let f = enc.features(&img, &s).unwrap();
@@ -61,7 +62,8 @@ fn every_parameter_gets_a_nonzero_gradient() {
     let cfg = ResidualEncoderConfig::tiny();
     let (vm, enc) = build(&cfg);
     let (img, s) = inputs(&cfg, 4);
-    let e = enc.encode_t(&img, &s, true).unwrap();
+    let rng = DropoutRng::new(0);
+    let e = enc.encode_t(&img, &s, Some(&rng)).unwrap();
     let grads = e.sqr().unwrap().mean_all().unwrap().backward().unwrap();
     let data = vm.data().lock().unwrap();
     // 1 sentence map + 3 blocks × 3 convs + head, each weight + bias.
@@ -119,11 +121,16 @@ fn dropout_only_in_training() {
     cfg.dropout = 0.5;
     let (_vm, enc) = build(&cfg);
     let (img, s) = inputs(&cfg, 2);
-    let a = enc.encode_t(&img, &s, false).unwrap();
-    let b = enc.encode_t(&img, &s, false).unwrap();
+    let a = enc.encode_t(&img, &s, None).unwrap();
+    let b = enc.encode_t(&img, &s, None).unwrap();
     assert_eq!(diff(&a, &b), 0.0, "eval must be deterministic");
-    let t = enc.encode_t(&img, &s, true).unwrap();
+    let rng = DropoutRng::new(5);
+    let t = enc.encode_t(&img, &s, Some(&rng)).unwrap();
     assert!(diff(&a, &t) > 0.0, "train mode must apply dropout");
+    // The masks come from the caller's stream: the same seed gives the same output.
+    assert!(diff(&t, &enc.encode_t(&img, &s, Some(&rng)).unwrap()) > 0.0);
+    rng.reseed(5);
+    assert_eq!(diff(&t, &enc.encode_t(&img, &s, Some(&rng)).unwrap()), 0.0);
 }
 
 #[test]
@@ -131,8 +138,8 @@ fn the_sentence_changes_the_embedding() {
     let cfg = ResidualEncoderConfig::tiny();
     let (_vm, enc) = build(&cfg);
     let (img, s) = inputs(&cfg, 2);
-    let a = enc.encode_t(&img, &s, false).unwrap();
-    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), false).unwrap();
+    let a = enc.encode_t(&img, &s, None).unwrap();
+    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), None).unwrap();
     let d = (a - b)
         .unwrap()
         .abs()
@@ -160,16 +167,16 @@ fn without_the_sentence_channel_the_sentence_acts_only_through_film() {
         );
     }
     let (img, s) = inputs(&cfg, 2);
-    let a = enc.encode_t(&img, &s, false).unwrap();
-    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), false).unwrap();
+    let a = enc.encode_t(&img, &s, None).unwrap();
+    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), None).unwrap();
     assert_eq!(a.dims(), &[2, cfg.out_dim]);
     assert_eq!(diff(&a, &b), 0.0);
     // With FiLM the sentence still conditions the features.
     cfg.film = true;
     let (_vm, enc) = build(&cfg);
     let (img, s) = inputs(&cfg, 2);
-    let a = enc.encode_t(&img, &s, false).unwrap();
-    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), false).unwrap();
+    let a = enc.encode_t(&img, &s, None).unwrap();
+    let b = enc.encode_t(&img, &(s * 2.0).unwrap(), None).unwrap();
     assert!(diff(&a, &b) > 1e-6);
 }
 
@@ -188,12 +195,12 @@ fn wrong_shapes_are_errors_naming_the_argument() {
     let dev = Device::Cpu;
     let (img, s) = inputs(&cfg, 2);
     let small = Tensor::zeros((2, 3, 16, 16), DType::F32, &dev).unwrap();
-    match enc.encode_t(&small, &s, false) {
+    match enc.encode_t(&small, &s, None) {
         Err(Error::Shape { what: "image", .. }) => {}
         other => panic!("{other:?}"),
     }
     let s3 = Tensor::zeros((3, cfg.sentence_dim), DType::F32, &dev).unwrap();
-    match enc.encode_t(&img, &s3, false) {
+    match enc.encode_t(&img, &s3, None) {
         Err(Error::Shape {
             what: "sentence", ..
         }) => {}
@@ -235,7 +242,7 @@ fn normalized_u8_images_feed_the_encoder() {
     assert!((-1.0..=1.0).contains(&lo) && (-1.0..=1.0).contains(&hi));
     let s = Tensor::zeros((2, cfg.sentence_dim), DType::F32, &Device::Cpu).unwrap();
     assert_eq!(
-        enc.encode_t(&img, &s, false).unwrap().dims(),
+        enc.encode_t(&img, &s, None).unwrap().dims(),
         &[2, cfg.out_dim]
     );
 }
