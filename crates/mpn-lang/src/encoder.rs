@@ -109,6 +109,19 @@ impl NgramCnnConfig {
         self.filters * self.widths.len()
     }
 
+    /// Trainable parameters (weights + biases) [`NgramCnn::new`] creates for this
+    /// configuration (the frozen embeddings are none of them), as f64 so that no product of
+    /// sizes can overflow, whatever the configuration (exact below 2⁵³).
+    pub fn parameter_count(&self) -> f64 {
+        let f = |n: usize| n as f64;
+        let banks: f64 = self
+            .widths
+            .iter()
+            .map(|&n| f(self.filters) * (f(n) * f(self.embedding_dim) + 1.0))
+            .sum();
+        banks + (f(self.filters) * f(self.widths.len()) + 1.0) * f(self.out_dim)
+    }
+
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
         let bad = |field, reason: String| Err(Error::InvalidConfig { field, reason });

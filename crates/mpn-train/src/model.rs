@@ -149,41 +149,11 @@ impl MpnConfig {
     /// no product of sizes can overflow.
     pub fn parameter_count(&self) -> f64 {
         let f = |n: usize| n as f64;
-        let l = &self.language;
-        let v = &self.vision;
-        let language = l
-            .widths
-            .iter()
-            .map(|&w| f(l.filters) * (f(w) * f(l.embedding_dim) + 1.0))
-            .sum::<f64>()
-            + (f(l.filters) * f(l.widths.len()) + 1.0) * f(l.out_dim);
-        let mut vision = 0.0;
-        let mut c_in = f(v.image_channels) + if v.sentence_channel { 1.0 } else { 0.0 };
-        if v.sentence_channel {
-            vision += (f(v.sentence_dim) + 1.0) * f(v.image_height) * f(v.image_width);
-        }
-        let (mut h, mut w) = (f(v.image_height), f(v.image_width));
-        for &c in &v.channels {
-            let c = f(c);
-            vision += c * (c_in * 9.0 + 1.0) + c * (c * 9.0 + 1.0) + c * (c_in + 1.0);
-            if v.film {
-                vision += 2.0 * c * (f(v.sentence_dim) + 1.0);
-            }
-            c_in = c;
-            h = (h / 2.0).ceil();
-            w = (w / 2.0).ceil();
-        }
-        let pooled = match v.pooling {
-            mpn_vision::Pooling::Flatten => c_in * h * w,
-            mpn_vision::Pooling::GlobalAvg => c_in,
-            mpn_vision::Pooling::SpatialSoftmax => 3.0 * c_in,
-        };
-        vision += (pooled + 1.0) * f(v.out_dim);
         let k = f(self.dmp.basis);
         let heads = (f(self.hidden) + 1.0) * f(self.head_hidden) * 2.0
             + (f(self.head_hidden) + 1.0) * (f(DOFS) * k + f(DOFS));
-        let shared = (f(v.out_dim) + 1.0) * f(self.hidden);
-        language + vision + shared + heads
+        let shared = (f(self.vision.out_dim) + 1.0) * f(self.hidden);
+        self.language.parameter_count() + self.vision.parameter_count() + shared + heads
     }
 
     /// Checks sizes and cross-field consistency, naming the first bad field.

@@ -180,6 +180,39 @@ impl ResidualEncoderConfig {
         }
     }
 
+    /// Trainable parameters (weights + biases) [`ResidualEncoder::new`] creates for this
+    /// configuration, as f64 so that no product of sizes can overflow, whatever the
+    /// configuration (exact below 2⁵³).
+    pub fn parameter_count(&self) -> f64 {
+        let f = |n: usize| n as f64;
+        let e_s = f(self.sentence_dim);
+        let mut count = 0.0;
+        let mut c_in = f(self.image_channels);
+        if self.sentence_channel {
+            count += (e_s + 1.0) * f(self.image_height) * f(self.image_width);
+            c_in += 1.0;
+        }
+        for &c in &self.channels {
+            let c = f(c);
+            // conv1 (3×3), conv2 (3×3) and the shortcut (1×1), each with a bias.
+            count += c * (9.0 * c_in + 1.0) + c * (9.0 * c + 1.0) + c * (c_in + 1.0);
+            if self.film {
+                count += 2.0 * c * (e_s + 1.0);
+            }
+            c_in = c;
+        }
+        let c_last = self.channels.last().map_or(0.0, |&c| f(c));
+        let pooled = match self.pooling {
+            Pooling::Flatten => {
+                let (h, w) = self.feature_size();
+                c_last * f(h) * f(w)
+            }
+            Pooling::GlobalAvg => c_last,
+            Pooling::SpatialSoftmax => 3.0 * c_last,
+        };
+        count + (pooled + 1.0) * f(self.out_dim)
+    }
+
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
         let bad = |field, reason: String| Err(Error::InvalidConfig { field, reason });

@@ -151,3 +151,22 @@ fn bad_ids_are_errors() {
         })
     ));
 }
+
+#[test]
+fn parameter_count_is_what_new_creates() {
+    let mut odd = NgramCnnConfig::tiny();
+    (odd.widths, odd.filters, odd.out_dim) = (vec![5, 2], 3, 7);
+    for cfg in ["tiny", "quick", "paper"]
+        .map(|n| NgramCnnConfig::preset(n).unwrap())
+        .into_iter()
+        .chain([odd])
+    {
+        let (vm, _enc) = build(&cfg);
+        let built: usize = vm.all_vars().iter().map(|v| v.elem_count()).sum();
+        assert_eq!(cfg.parameter_count(), built as f64, "{cfg:?}");
+    }
+    // Hostile sizes stay finite numbers instead of overflowing.
+    let mut huge = NgramCnnConfig::tiny();
+    (huge.filters, huge.out_dim) = (usize::MAX, usize::MAX);
+    assert!(huge.parameter_count() > 1e38);
+}

@@ -246,3 +246,33 @@ fn normalized_u8_images_feed_the_encoder() {
         &[2, cfg.out_dim]
     );
 }
+
+#[test]
+fn parameter_count_is_what_new_creates() {
+    let mut variants: Vec<ResidualEncoderConfig> = ["tiny", "quick", "paper"]
+        .iter()
+        .map(|n| ResidualEncoderConfig::preset(n).unwrap())
+        .collect();
+    for pooling in [
+        Pooling::Flatten,
+        Pooling::GlobalAvg,
+        Pooling::SpatialSoftmax,
+    ] {
+        for (film, sentence_channel) in [(false, true), (true, true), (true, false), (false, false)]
+        {
+            let mut cfg = ResidualEncoderConfig::tiny();
+            (cfg.pooling, cfg.film, cfg.sentence_channel) = (pooling, film, sentence_channel);
+            (cfg.image_height, cfg.image_width, cfg.channels) = (21, 34, vec![3, 5]);
+            variants.push(cfg);
+        }
+    }
+    for cfg in variants {
+        let (vm, _enc) = build(&cfg);
+        let built: usize = vm.all_vars().iter().map(|v| v.elem_count()).sum();
+        assert_eq!(cfg.parameter_count(), built as f64, "{cfg:?}");
+    }
+    // Hostile sizes stay finite numbers instead of overflowing.
+    let mut huge = ResidualEncoderConfig::tiny();
+    (huge.image_height, huge.image_width, huge.out_dim) = (usize::MAX, usize::MAX, usize::MAX);
+    assert!(huge.parameter_count().is_finite() && huge.parameter_count() > 1e50);
+}
