@@ -41,7 +41,9 @@ impl Activation {
     }
 }
 
-/// Configuration of [`NgramCnn`].
+/// Configuration of [`NgramCnn`]. The presets ([`NgramCnnConfig::preset`]) are the
+/// `[model.language]` tables of `assets/configs/{tiny,quick,paper}.toml` (a test in
+/// `mpn-train` keeps them equal).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NgramCnnConfig {
@@ -62,35 +64,33 @@ pub struct NgramCnnConfig {
 }
 
 impl NgramCnnConfig {
-    /// Unit-test size: `l_s` 15, widths 1–4, 8 filters each, `e_s` 16, no dropout.
+    /// `tiny.toml`: `l_s` 15, GloVe 50-d, widths 1–4 with 16 filters each, `e_s` 16, tanh,
+    /// no dropout.
     pub fn tiny() -> Self {
         Self {
             sentence_len: 15,
             embedding_dim: 50,
             widths: vec![1, 2, 3, 4],
-            filters: 8,
+            filters: 16,
             out_dim: 16,
             dropout: 0.0,
-            activation: Activation::Relu,
+            activation: Activation::Tanh,
         }
     }
 
-    /// Fast experiments: 32 filters per width, `e_s` 32, dropout 0.1.
+    /// `quick.toml`: the same encoder as [`NgramCnnConfig::paper`] (the two presets differ
+    /// only in training).
     pub fn quick() -> Self {
+        Self::paper()
+    }
+
+    /// `paper.toml`: 32 filters per width, `e_s` 32, otherwise as
+    /// [`NgramCnnConfig::tiny`] (tanh, no dropout).
+    pub fn paper() -> Self {
         Self {
             filters: 32,
             out_dim: 32,
-            dropout: 0.1,
             ..Self::tiny()
-        }
-    }
-
-    /// Full runs: 64 filters per width, `e_s` 32, dropout 0.25.
-    pub fn paper() -> Self {
-        Self {
-            filters: 64,
-            dropout: 0.25,
-            ..Self::quick()
         }
     }
 

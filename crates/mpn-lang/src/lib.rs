@@ -29,8 +29,8 @@
 //!   `l_s − n + 1` positions, computed as one matmul over the stacked windows), followed by
 //!   ReLU and a max over time. The `filters · |widths|` pooled features are concatenated,
 //!   dropout is applied in training mode (masks from the caller's seeded
-//!   [`mpn_nn::DropoutRng`]), and one perceptron (linear + [`Activation`], ReLU
-//!   by default) maps them to `e_s`. Weight names: `ngram{n}.weight` `(filters, n, l_w)`,
+//!   [`mpn_nn::DropoutRng`]), and one perceptron (linear + [`Activation`], tanh in
+//!   the presets) maps them to `e_s`. Weight names: `ngram{n}.weight` `(filters, n, l_w)`,
 //!   `ngram{n}.bias`, `proj.weight` `(e_s, filters·|widths|)`, `proj.bias`.
 //!
 //! # Token ids and the unknown-token policy

@@ -68,7 +68,9 @@ pub enum Pooling {
     GlobalAvg,
 }
 
-/// Configuration of [`ResidualEncoder`].
+/// Configuration of [`ResidualEncoder`]. The presets ([`ResidualEncoderConfig::preset`]) are
+/// the `[model.vision]` tables of `assets/configs/{tiny,quick,paper}.toml` (a test in
+/// `mpn-train` keeps them equal).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ResidualEncoderConfig {
@@ -107,15 +109,16 @@ fn default_true() -> bool {
 }
 
 impl ResidualEncoderConfig {
-    /// Smallest useful model, for unit tests: 32×32 RGB, channels 4/8/8, `e_s` 16, `E` 16.
+    /// `tiny.toml`: 64×64 RGB, `e_s` 16, channels 8/16/16, `E` 32, flatten pooling, tanh
+    /// sentence map, no FiLM, no dropout.
     pub fn tiny() -> Self {
         Self {
-            image_height: 32,
-            image_width: 32,
+            image_height: 64,
+            image_width: 64,
             image_channels: 3,
             sentence_dim: 16,
-            channels: vec![4, 8, 8],
-            out_dim: 16,
+            channels: vec![8, 16, 16],
+            out_dim: 32,
             pooling: Pooling::Flatten,
             dropout: 0.0,
             sentence_activation: Activation::Tanh,
@@ -124,27 +127,24 @@ impl ResidualEncoderConfig {
         }
     }
 
-    /// Fast experiments: 64×64 RGB, channels 16/32/64, `e_s` 32, `E` 64, dropout 0.1.
+    /// `quick.toml`: the same encoder as [`ResidualEncoderConfig::paper`] (the two presets
+    /// differ only in training).
     pub fn quick() -> Self {
-        Self {
-            image_height: 64,
-            image_width: 64,
-            sentence_dim: 32,
-            channels: vec![16, 32, 64],
-            out_dim: 64,
-            dropout: 0.1,
-            ..Self::tiny()
-        }
+        Self::paper()
     }
 
-    /// Full runs: 96×96 RGB, channels 16/32/64, `e_s` 32, `E` 128, dropout 0.25.
+    /// `paper.toml`: 96×96 RGB, `e_s` 32, channels 16/32/64, `E` 128, spatial soft-argmax
+    /// pooling, FiLM, otherwise as [`ResidualEncoderConfig::tiny`] (no dropout).
     pub fn paper() -> Self {
         Self {
             image_height: 96,
             image_width: 96,
+            sentence_dim: 32,
+            channels: vec![16, 32, 64],
             out_dim: 128,
-            dropout: 0.25,
-            ..Self::quick()
+            pooling: Pooling::SpatialSoftmax,
+            film: true,
+            ..Self::tiny()
         }
     }
 
@@ -520,11 +520,12 @@ mod tests {
         }
         assert!(ResidualEncoderConfig::preset("huge").is_none());
         let q = ResidualEncoderConfig::quick();
-        assert_eq!(q.feature_size(), (8, 8));
-        assert_eq!(q.pooled_dim(), 64 * 8 * 8);
+        assert_eq!(q.feature_size(), (12, 12));
+        assert_eq!(q.pooled_dim(), 3 * 64);
         let mut odd = ResidualEncoderConfig::tiny();
+        assert_eq!(odd.pooled_dim(), 16 * 8 * 8);
         odd.image_height = 33;
-        assert_eq!(odd.feature_size(), (5, 4));
+        assert_eq!(odd.feature_size(), (5, 8));
         odd.dropout = 1.0;
         assert!(odd.validate().is_err());
     }

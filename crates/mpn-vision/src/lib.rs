@@ -7,7 +7,7 @@
 //! # The encoder
 //!
 //! [`ResidualEncoder`] implements [`ImageEncoder`] (`B` images, `C = 3`, `e_s` from the
-//! sentence encoder, channels `c_1, c_2, c_3` = 16/32/64 by default):
+//! sentence encoder, channels `c_1, c_2, c_3` = 16/32/64 in the paper preset):
 //!
 //! ```text
 //! image (B, 3, H, W) f32, normalised ─┐
@@ -15,15 +15,18 @@
 //! block i (c_{i-1} → c_i), spatial n → ⌈n/2⌉:
 //!     h = ReLU(conv3×3, stride 2, pad 1 (x) + b₁)
 //!     y = ReLU(conv3×3, stride 1, pad 1 (h) + b₂ + conv1×1, stride 2 (x) + b_s)   ← residual
-//! x₃ (B, c₃, ⌈H/8⌉, ⌈W/8⌉) ─flatten (or global average)─▶ dropout (train only) ─Linear─▶ e (B, E)
+//! x₃ (B, c₃, ⌈H/8⌉, ⌈W/8⌉) ─pooling─▶ dropout (train only) ─Linear─▶ e (B, E)
 //! ```
 //!
-//! The number of blocks is `channels.len()`; [`Pooling::Flatten`] (default) keeps spatial
-//! layout for the output layer, [`Pooling::GlobalAvg`] averages it away. Weight names:
+//! The number of blocks is `channels.len()`; [`Pooling::Flatten`] keeps spatial layout for
+//! the output layer, [`Pooling::SpatialSoftmax`] keeps where each feature is strongest,
+//! [`Pooling::GlobalAvg`] averages it away; with `film` the sentence also scales and shifts
+//! every block's output (`film.{i}.{weight,bias}`). Weight names:
 //! `sentence_map.{weight,bias}`, `blocks.{i}.{conv1,conv2,shortcut}.{weight,bias}` (candle's
-//! conv layout `(C_out, C_in, k, k)`), `head.{weight,bias}`. Presets:
-//! [`ResidualEncoderConfig::tiny`] (32×32, 4/8/8), [`ResidualEncoderConfig::quick`] (64×64,
-//! 16/32/64, E = 64) and [`ResidualEncoderConfig::paper`] (96×96, 16/32/64, E = 128).
+//! conv layout `(C_out, C_in, k, k)`), `head.{weight,bias}`. Presets, equal to the
+//! `[model.vision]` tables of `assets/configs/*.toml`: [`ResidualEncoderConfig::tiny`]
+//! (64×64, 8/16/16, flatten, E = 32) and [`ResidualEncoderConfig::quick`] =
+//! [`ResidualEncoderConfig::paper`] (96×96, 16/32/64, spatial soft-argmax, FiLM, E = 128).
 //!
 //! Images come from [`normalize_batch_hwc_u8`]: interleaved `u8` `H × W × C` →
 //! `(B, C, H, W)` f32, `v/127.5 − 1 ∈ [−1, 1]` by default or per-channel mean/std.
@@ -38,7 +41,7 @@
 //! the encoder uses it, so `h` never enters candle's autograd graph and `x` gets one gradient). Values and gradients (input, weight, bias) are tested against
 //! candle's `conv2d` and an independent reference; `benches/conv.rs` compares the speeds.
 //!
-//! # Performance (2-core x86-64 VM, batch 32, `quick` channels 16/32/64)
+//! # Performance (2-core x86-64 VM, batch 32, channels 16/32/64, flatten pooling, no FiLM)
 //!
 //! Measured with `examples/vision_encoder_step.rs` (best of 12, quiet machine; 1024² f32
 //! matmul ≈ 195 GFLOP/s): forward + backward of the encoder ≈ 34 ms at 64×64 (≈ 59 GFLOP/s)

@@ -90,7 +90,10 @@ fn every_parameter_gets_a_gradient_and_the_embeddings_none() {
             "proj.weight"
         ]
     );
-    assert_eq!(data["ngram3.weight"].as_tensor().dims(), &[8, 3, 50]);
+    assert_eq!(
+        data["ngram3.weight"].as_tensor().dims(),
+        &[cfg.filters, 3, 50]
+    );
 }
 
 #[test]

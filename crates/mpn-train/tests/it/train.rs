@@ -438,3 +438,25 @@ fn outlier_exposure_trains_records_its_hinge_and_is_bounded_by_the_batch() {
         assert!(e.contains(field), "{set}: {e}");
     }
 }
+
+#[test]
+fn the_toml_presets_use_the_encoder_presets() {
+    use mpn_lang::NgramCnnConfig;
+    use mpn_vision::ResidualEncoderConfig;
+    for name in ["tiny", "quick", "paper"] {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../assets/configs/{name}.toml"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let model = RunConfig::from_toml(&text, &path, &[]).unwrap().model;
+        assert_eq!(
+            model.language,
+            NgramCnnConfig::preset(name).unwrap(),
+            "{name}"
+        );
+        assert_eq!(
+            model.vision,
+            ResidualEncoderConfig::preset(name).unwrap(),
+            "{name}"
+        );
+    }
+}

@@ -101,17 +101,19 @@ fn weight_names_are_stable() {
     ] {
         assert!(names.contains(&want), "{want} missing from {names:?}");
     }
+    // The first block sees the 3 image channels and the sentence map.
+    let c = cfg.channels[0];
     assert_eq!(
         data["blocks.0.conv1.weight"].as_tensor().dims(),
-        &[4, 4, 3, 3]
+        &[c, 4, 3, 3]
     );
     assert_eq!(
         data["blocks.0.shortcut.weight"].as_tensor().dims(),
-        &[4, 4, 1, 1]
+        &[c, 4, 1, 1]
     );
     assert_eq!(
         data["sentence_map.weight"].as_tensor().dims(),
-        &[32 * 32, 16]
+        &[cfg.image_height * cfg.image_width, cfg.sentence_dim]
     );
 }
 
@@ -163,7 +165,7 @@ fn without_the_sentence_channel_the_sentence_acts_only_through_film() {
         // The first convolutions see only the image's channels.
         assert_eq!(
             data["blocks.0.conv1.weight"].as_tensor().dims(),
-            &[4, 3, 3, 3]
+            &[cfg.channels[0], 3, 3, 3]
         );
     }
     let (img, s) = inputs(&cfg, 2);
