@@ -1,15 +1,18 @@
 //! The `SentenceEncoder` seam and the n-gram CNN sentence encoder.
 
 use crate::{Error, Result};
-use candle_core::{DType, Module, ModuleT, Tensor};
-use candle_nn::{Dropout, Linear, VarBuilder};
+use candle_core::{DType, Module, Tensor};
+use candle_nn::{Linear, VarBuilder};
+use mpn_nn::{DropoutRng, SeededDropout};
 use serde::{Deserialize, Serialize};
 
 /// Token ids → sentence embedding.
 pub trait SentenceEncoder {
     /// `ids`: `(B, l_s)` u32 token ids (see [`crate::Tokenizer`]). Returns the sentence
-    /// embedding `(B, e_s)` with `e_s = self.dim()`. Dropout is active only when `train`.
-    fn encode_t(&self, ids: &Tensor, train: bool) -> Result<Tensor>;
+    /// embedding `(B, e_s)` with `e_s = self.dim()`. `train = Some(rng)` is training mode:
+    /// dropout is on and draws its masks from `rng` (the caller's seeded stream, so runs
+    /// are reproducible); `None` is evaluation.
+    fn encode_t(&self, ids: &Tensor, train: Option<&DropoutRng>) -> Result<Tensor>;
 
     /// `e_s`, the width of the sentence embedding.
     fn dim(&self) -> usize;
@@ -38,7 +41,9 @@ impl Activation {
     }
 }
 
-/// Configuration of [`NgramCnn`].
+/// Configuration of [`NgramCnn`]. The presets ([`NgramCnnConfig::preset`]) are the
+/// `[model.language]` tables of `assets/configs/{tiny,quick,paper}.toml` (a test in
+/// `mpn-train` keeps them equal).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NgramCnnConfig {
@@ -59,35 +64,33 @@ pub struct NgramCnnConfig {
 }
 
 impl NgramCnnConfig {
-    /// Unit-test size: `l_s` 15, widths 1–4, 8 filters each, `e_s` 16, no dropout.
+    /// `tiny.toml`: `l_s` 15, GloVe 50-d, widths 1–4 with 16 filters each, `e_s` 16, tanh,
+    /// no dropout.
     pub fn tiny() -> Self {
         Self {
             sentence_len: 15,
             embedding_dim: 50,
             widths: vec![1, 2, 3, 4],
-            filters: 8,
+            filters: 16,
             out_dim: 16,
             dropout: 0.0,
-            activation: Activation::Relu,
+            activation: Activation::Tanh,
         }
     }
 
-    /// Fast experiments: 32 filters per width, `e_s` 32, dropout 0.1.
+    /// `quick.toml`: the same encoder as [`NgramCnnConfig::paper`] (the two presets differ
+    /// only in training).
     pub fn quick() -> Self {
+        Self::paper()
+    }
+
+    /// `paper.toml`: 32 filters per width, `e_s` 32, otherwise as
+    /// [`NgramCnnConfig::tiny`] (tanh, no dropout).
+    pub fn paper() -> Self {
         Self {
             filters: 32,
             out_dim: 32,
-            dropout: 0.1,
             ..Self::tiny()
-        }
-    }
-
-    /// Full runs: 64 filters per width, `e_s` 32, dropout 0.25.
-    pub fn paper() -> Self {
-        Self {
-            filters: 64,
-            dropout: 0.25,
-            ..Self::quick()
         }
     }
 
@@ -104,6 +107,19 @@ impl NgramCnnConfig {
     /// Width of the pooled feature vector, `filters · widths.len()`.
     pub fn pooled_dim(&self) -> usize {
         self.filters * self.widths.len()
+    }
+
+    /// Trainable parameters (weights + biases) [`NgramCnn::new`] creates for this
+    /// configuration (the frozen embeddings are none of them), as f64 so that no product of
+    /// sizes can overflow, whatever the configuration (exact below 2⁵³).
+    pub fn parameter_count(&self) -> f64 {
+        let f = |n: usize| n as f64;
+        let banks: f64 = self
+            .widths
+            .iter()
+            .map(|&n| f(self.filters) * (f(n) * f(self.embedding_dim) + 1.0))
+            .sum();
+        banks + (f(self.filters) * f(self.widths.len()) + 1.0) * f(self.out_dim)
     }
 
     /// Checks every field.
@@ -163,7 +179,7 @@ pub struct NgramCnn {
     cfg: NgramCnnConfig,
     embeddings: Tensor,
     banks: Vec<NgramBank>,
-    dropout: Dropout,
+    dropout: SeededDropout,
     proj: Linear,
 }
 
@@ -213,7 +229,7 @@ impl NgramCnn {
             cfg: cfg.clone(),
             embeddings,
             banks,
-            dropout: Dropout::new(cfg.dropout),
+            dropout: SeededDropout::new(cfg.dropout)?,
             proj,
         })
     }
@@ -283,14 +299,8 @@ impl NgramCnn {
 }
 
 impl SentenceEncoder for NgramCnn {
-    fn encode_t(&self, ids: &Tensor, train: bool) -> Result<Tensor> {
-        let f = self.features(ids)?;
-        // candle's dropout draws a mask even for p = 0: skip it.
-        let f = if train && self.cfg.dropout > 0.0 {
-            self.dropout.forward_t(&f, true)?
-        } else {
-            f
-        };
+    fn encode_t(&self, ids: &Tensor, train: Option<&DropoutRng>) -> Result<Tensor> {
+        let f = self.dropout.forward(&self.features(ids)?, train)?;
         Ok(self.cfg.activation.apply(&self.proj.forward(&f)?)?)
     }
 
@@ -299,10 +309,12 @@ impl SentenceEncoder for NgramCnn {
     }
 }
 
-impl ModuleT for NgramCnn {
-    /// [`SentenceEncoder::encode_t`] with candle's error type.
-    fn forward_t(&self, ids: &Tensor, train: bool) -> candle_core::Result<Tensor> {
-        self.encode_t(ids, train).map_err(|e| match e {
+/// The evaluation pass ([`SentenceEncoder::encode_t`] without dropout) with candle's error
+/// type. candle's blanket `ModuleT` over it ignores its `train` flag: training mode needs a
+/// [`DropoutRng`], so it goes through `encode_t`.
+impl Module for NgramCnn {
+    fn forward(&self, ids: &Tensor) -> candle_core::Result<Tensor> {
+        self.encode_t(ids, None).map_err(|e| match e {
             Error::Candle(e) => e,
             other => candle_core::Error::Msg(other.to_string()),
         })

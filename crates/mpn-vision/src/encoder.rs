@@ -4,16 +4,24 @@ use crate::conv::{
     cat_channels, conv2d_fused, residual_block, BlockWeights, ConvInput, ConvOptions,
 };
 use crate::{Error, Result};
-use candle_core::{Module, ModuleT, Tensor};
-use candle_nn::{Dropout, Linear, VarBuilder};
+use candle_core::{Module, Tensor};
+use candle_nn::{Linear, VarBuilder};
+use mpn_nn::{DropoutRng, SeededDropout};
 use serde::{Deserialize, Serialize};
 
 /// Encodes an image, conditioned on a sentence embedding, into a task embedding.
 pub trait ImageEncoder {
     /// `image`: `(B, C, H, W)` f32, already normalised (see [`crate::normalize_batch_hwc_u8`]);
     /// `sentence`: `(B, e_s)` sentence embedding. Returns the task embedding `(B, E)` with
-    /// `E = self.out_dim()`. Dropout is active only when `train` is true.
-    fn encode_t(&self, image: &Tensor, sentence: &Tensor, train: bool) -> Result<Tensor>;
+    /// `E = self.out_dim()`. `train = Some(rng)` is training mode: dropout is on and draws
+    /// its masks from `rng` (the caller's seeded stream, so runs are reproducible); `None`
+    /// is evaluation.
+    fn encode_t(
+        &self,
+        image: &Tensor,
+        sentence: &Tensor,
+        train: Option<&DropoutRng>,
+    ) -> Result<Tensor>;
 
     /// `E`, the width of the task embedding.
     fn out_dim(&self) -> usize;
@@ -60,7 +68,9 @@ pub enum Pooling {
     GlobalAvg,
 }
 
-/// Configuration of [`ResidualEncoder`].
+/// Configuration of [`ResidualEncoder`]. The presets ([`ResidualEncoderConfig::preset`]) are
+/// the `[model.vision]` tables of `assets/configs/{tiny,quick,paper}.toml` (a test in
+/// `mpn-train` keeps them equal).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ResidualEncoderConfig {
@@ -99,15 +109,16 @@ fn default_true() -> bool {
 }
 
 impl ResidualEncoderConfig {
-    /// Smallest useful model, for unit tests: 32×32 RGB, channels 4/8/8, `e_s` 16, `E` 16.
+    /// `tiny.toml`: 64×64 RGB, `e_s` 16, channels 8/16/16, `E` 32, flatten pooling, tanh
+    /// sentence map, no FiLM, no dropout.
     pub fn tiny() -> Self {
         Self {
-            image_height: 32,
-            image_width: 32,
+            image_height: 64,
+            image_width: 64,
             image_channels: 3,
             sentence_dim: 16,
-            channels: vec![4, 8, 8],
-            out_dim: 16,
+            channels: vec![8, 16, 16],
+            out_dim: 32,
             pooling: Pooling::Flatten,
             dropout: 0.0,
             sentence_activation: Activation::Tanh,
@@ -116,27 +127,24 @@ impl ResidualEncoderConfig {
         }
     }
 
-    /// Fast experiments: 64×64 RGB, channels 16/32/64, `e_s` 32, `E` 64, dropout 0.1.
+    /// `quick.toml`: the same encoder as [`ResidualEncoderConfig::paper`] (the two presets
+    /// differ only in training).
     pub fn quick() -> Self {
-        Self {
-            image_height: 64,
-            image_width: 64,
-            sentence_dim: 32,
-            channels: vec![16, 32, 64],
-            out_dim: 64,
-            dropout: 0.1,
-            ..Self::tiny()
-        }
+        Self::paper()
     }
 
-    /// Full runs: 96×96 RGB, channels 16/32/64, `e_s` 32, `E` 128, dropout 0.25.
+    /// `paper.toml`: 96×96 RGB, `e_s` 32, channels 16/32/64, `E` 128, spatial soft-argmax
+    /// pooling, FiLM, otherwise as [`ResidualEncoderConfig::tiny`] (no dropout).
     pub fn paper() -> Self {
         Self {
             image_height: 96,
             image_width: 96,
+            sentence_dim: 32,
+            channels: vec![16, 32, 64],
             out_dim: 128,
-            dropout: 0.25,
-            ..Self::quick()
+            pooling: Pooling::SpatialSoftmax,
+            film: true,
+            ..Self::tiny()
         }
     }
 
@@ -170,6 +178,39 @@ impl ResidualEncoderConfig {
             Pooling::GlobalAvg => c,
             Pooling::SpatialSoftmax => 3 * c,
         }
+    }
+
+    /// Trainable parameters (weights + biases) [`ResidualEncoder::new`] creates for this
+    /// configuration, as f64 so that no product of sizes can overflow, whatever the
+    /// configuration (exact below 2⁵³).
+    pub fn parameter_count(&self) -> f64 {
+        let f = |n: usize| n as f64;
+        let e_s = f(self.sentence_dim);
+        let mut count = 0.0;
+        let mut c_in = f(self.image_channels);
+        if self.sentence_channel {
+            count += (e_s + 1.0) * f(self.image_height) * f(self.image_width);
+            c_in += 1.0;
+        }
+        for &c in &self.channels {
+            let c = f(c);
+            // conv1 (3×3), conv2 (3×3) and the shortcut (1×1), each with a bias.
+            count += c * (9.0 * c_in + 1.0) + c * (9.0 * c + 1.0) + c * (c_in + 1.0);
+            if self.film {
+                count += 2.0 * c * (e_s + 1.0);
+            }
+            c_in = c;
+        }
+        let c_last = self.channels.last().map_or(0.0, |&c| f(c));
+        let pooled = match self.pooling {
+            Pooling::Flatten => {
+                let (h, w) = self.feature_size();
+                c_last * f(h) * f(w)
+            }
+            Pooling::GlobalAvg => c_last,
+            Pooling::SpatialSoftmax => 3.0 * c_last,
+        };
+        count + (pooled + 1.0) * f(self.out_dim)
     }
 
     /// Checks every field.
@@ -319,7 +360,7 @@ pub struct ResidualEncoder {
     sentence_map: Option<Linear>,
     blocks: Vec<ResidualBlock>,
     film: Vec<Linear>,
-    dropout: Dropout,
+    dropout: SeededDropout,
     head: Linear,
 }
 
@@ -357,7 +398,7 @@ impl ResidualEncoder {
             sentence_map,
             blocks,
             film,
-            dropout: Dropout::new(cfg.dropout),
+            dropout: SeededDropout::new(cfg.dropout)?,
             head,
         })
     }
@@ -450,14 +491,15 @@ fn spatial_soft_argmax(x: &Tensor) -> Result<Tensor> {
 }
 
 impl ImageEncoder for ResidualEncoder {
-    fn encode_t(&self, image: &Tensor, sentence: &Tensor, train: bool) -> Result<Tensor> {
-        let f = self.features(image, sentence)?;
-        // candle's dropout draws a mask even for p = 0: skip it.
-        let f = if train && self.cfg.dropout > 0.0 {
-            self.dropout.forward_t(&f, true)?
-        } else {
-            f
-        };
+    fn encode_t(
+        &self,
+        image: &Tensor,
+        sentence: &Tensor,
+        train: Option<&DropoutRng>,
+    ) -> Result<Tensor> {
+        let f = self
+            .dropout
+            .forward(&self.features(image, sentence)?, train)?;
         Ok(self.head.forward(&f)?)
     }
 
@@ -478,11 +520,12 @@ mod tests {
         }
         assert!(ResidualEncoderConfig::preset("huge").is_none());
         let q = ResidualEncoderConfig::quick();
-        assert_eq!(q.feature_size(), (8, 8));
-        assert_eq!(q.pooled_dim(), 64 * 8 * 8);
+        assert_eq!(q.feature_size(), (12, 12));
+        assert_eq!(q.pooled_dim(), 3 * 64);
         let mut odd = ResidualEncoderConfig::tiny();
+        assert_eq!(odd.pooled_dim(), 16 * 8 * 8);
         odd.image_height = 33;
-        assert_eq!(odd.feature_size(), (5, 4));
+        assert_eq!(odd.feature_size(), (5, 8));
         odd.dropout = 1.0;
         assert!(odd.validate().is_err());
     }
