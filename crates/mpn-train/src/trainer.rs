@@ -337,14 +337,12 @@ impl Run {
         sums: &mut EpochSums,
     ) -> Result<f64> {
         let p = &self.cfg.train;
-        // Dropout masks come from the model's seeded RNG (and, for devices that can be
-        // seeded, the device RNG): reseed both per step from (seed, step) so a resumed run
-        // draws exactly what the uninterrupted run would have.
+        // Every dropout mask comes from the model's seeded stream: reseed it per step from
+        // (seed, step) so a resumed run draws exactly what the uninterrupted run would have.
         let step_seed = p
             .seed
             .wrapping_add(self.state.step.wrapping_mul(0x2545_F491_4F6C_DD1D));
         self.model.reseed(step_seed);
-        self.device.set_seed(step_seed).ok();
         let batch =
             make_batch_with_invalid(data, chunk, p.invalid_per_batch, &self.norm, &self.device)?;
         let terms = loss(&self.model, &batch, p, true)?;

@@ -404,6 +404,8 @@ fn render(plan: &[Piece], picks: &[usize], out: &mut String) {
 
 #[cfg(test)]
 mod tests {
+    use mpn_sim::{Color, Shape, Size};
+
     use super::*;
 
     #[test]
