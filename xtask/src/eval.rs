@@ -241,6 +241,8 @@ pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
         .report
         .clone()
         .unwrap_or_else(|| default_report_dir(&checkpoint));
+    // One writer per report directory, for the whole evaluation (fail before the work).
+    let _lock = mpn_data::lock::DirLock::acquire(&report_dir)?;
     let json = args
         .json
         .clone()
@@ -262,7 +264,7 @@ pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
             .with_context(|| format!("cannot create {}", parent.display()))?;
     }
     let text = serde_json::to_string_pretty(&report)?;
-    std::fs::write(&json, text).with_context(|| format!("cannot write {}", json.display()))?;
+    mpn_data::atomic::write_atomic(&json, text.as_bytes())?;
     let files = write_report(&report, &report_dir)
         .with_context(|| format!("cannot write the report into {}", report_dir.display()))?;
     print_table(&report);

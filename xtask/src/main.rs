@@ -3,6 +3,8 @@
 //! Thin by design: argument parsing and orchestration only; all logic lives in the crates.
 //! Each subcommand's arguments and `run` function live in a module of their own.
 
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
 
 mod bench;
@@ -49,7 +51,54 @@ enum Cmd {
     Bench(bench::Args),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => match interrupted(&e) {
+            Some(line) => {
+                eprintln!("{line}");
+                ExitCode::from(util::EXIT_INTERRUPTED)
+            }
+            None => {
+                eprintln!("Error: {e:?}");
+                ExitCode::FAILURE
+            }
+        },
+    }
+}
+
+/// The one line to print when `e` is a job stopped by SIGTERM/SIGINT at a safe point.
+fn interrupted(e: &anyhow::Error) -> Option<String> {
+    for cause in e.chain() {
+        if let Some(mpn_train::TrainError::Interrupted { epoch, step, .. }) = cause.downcast_ref() {
+            let mut argv: Vec<String> = std::env::args().skip(1).collect();
+            let how = if argv.first().is_some_and(|a| a == "train") {
+                if !argv.iter().any(|a| a == "--resume") {
+                    argv.push("--resume".into());
+                }
+                format!("`cargo xtask {}`", argv.join(" "))
+            } else {
+                format!("`cargo xtask {}` (it resumes the run)", argv.join(" "))
+            };
+            return Some(format!(
+                "interrupted at epoch {epoch} step {step}; continue with {how}"
+            ));
+        }
+        let message = match cause.downcast_ref() {
+            Some(mpn_data::DataError::Interrupted { message }) => Some(message),
+            _ => match cause.downcast_ref() {
+                Some(mpn_eval::EvalError::Interrupted { message }) => Some(message),
+                _ => None,
+            },
+        };
+        if let Some(m) = message {
+            return Some(format!("interrupted: {m}"));
+        }
+    }
+    None
+}
+
+fn run() -> anyhow::Result<()> {
     // candle 0.11 re-reads /proc/cpuinfo on every matmul unless RAYON_NUM_THREADS is set
     // (~24 µs per call): pin it to the machine's parallelism before any tensor work.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {

@@ -2,10 +2,35 @@
 //! progress bar (an `indicatif` bar behind the libraries' `Progress` trait).
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressState, ProgressStyle};
 use mpn_data::Progress;
+
+/// Exit status of a job stopped at a safe point by SIGTERM or SIGINT, with everything it
+/// wrote complete and resumable (`EX_TEMPFAIL`: "try again").
+pub const EXIT_INTERRUPTED: u8 = 75;
+
+/// The flag SIGTERM and SIGINT set (handlers installed on first use). A second signal
+/// while the job is still stopping exits at once with 128 + the signal number; every file
+/// is still either its old or its new complete version (atomic renames).
+pub fn stop_flag() -> Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+            // Order matters: the shutdown hook must see the flag as the previous signal
+            // left it, so it is registered before the hook that sets it.
+            let _ =
+                signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(&flag));
+            let _ = signal_hook::flag::register(sig, Arc::clone(&flag));
+        }
+        flag
+    })
+    .clone()
+}
 
 /// The workspace root (default asset, data, checkpoint and run paths are relative to it).
 pub fn workspace_root() -> PathBuf {
@@ -26,14 +51,15 @@ pub fn set_threads(threads: Option<usize>) -> Result<()> {
     Ok(())
 }
 
-/// A terminal progress bar counting `unit`s, or nothing with `quiet`.
-pub struct Bar(ProgressBar);
+/// A terminal progress bar counting `unit`s (or nothing with `quiet`) that asks the job
+/// to stop once SIGTERM or SIGINT arrived.
+pub struct Bar(ProgressBar, Arc<AtomicBool>);
 
 impl Bar {
     /// A bar for `unit`s (e.g. "episodes", "steps"); hidden when `quiet`.
     pub fn new(quiet: bool, unit: &str) -> Bar {
         if quiet {
-            return Bar(ProgressBar::hidden());
+            return Bar(ProgressBar::hidden(), stop_flag());
         }
         let template = format!(
             "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {unit} {{rate}} eta {{eta}} {{msg}}"
@@ -46,7 +72,7 @@ impl Bar {
             .progress_chars("=> ");
         let bar = ProgressBar::new(0);
         bar.set_style(style);
-        Bar(bar)
+        Bar(bar, stop_flag())
     }
 
     /// Removes the bar from the terminal.
@@ -83,6 +109,9 @@ impl Progress for Bar {
     }
     fn println(&self, line: &str) {
         self.0.println(line);
+    }
+    fn stop_requested(&self) -> bool {
+        self.1.load(Ordering::Relaxed)
     }
 }
 

@@ -50,6 +50,20 @@ pub enum DataError {
         /// Why, and how to proceed (e.g. `--force`).
         message: String,
     },
+    /// Another process is writing into this directory (it holds the directory's lock).
+    #[error("{} is in use by another writer{}; wait for it to finish or choose another directory", path.display(), pid.map(|p| format!(" (pid {p})")).unwrap_or_default())]
+    Locked {
+        /// The directory.
+        path: PathBuf,
+        /// The holder's process id, as its lock file records it.
+        pid: Option<u32>,
+    },
+    /// The job stopped at a safe point because a stop was requested (e.g. SIGTERM).
+    #[error("interrupted: {message}")]
+    Interrupted {
+        /// What was completed and how to continue.
+        message: String,
+    },
     /// The simulator rejected a request.
     #[error(transparent)]
     Sim(#[from] mpn_sim::SimError),

@@ -10,6 +10,7 @@ use mpn_sim::Robot;
 use rayon::prelude::*;
 
 use crate::episode::{generate_episode, Episode};
+use crate::lock::DirLock;
 use crate::manifest::{build_manifest, to_json_bytes, ShardEntry, ShardRecord};
 use crate::progress::Progress;
 use crate::schema::FORMAT_VERSION;
@@ -233,8 +234,10 @@ pub(crate) fn finalize(
 /// written through a temporary name and renamed. When every shard of the dataset is
 /// complete afterwards, `manifest.json` is written: the last part of a sharded generation
 /// (or a later run without `shard`) completes the dataset. A directory holding files of a
-/// different dataset is refused unless `opts.force`. `bar` counts episodes (its length is
-/// set here; pass [`crate::NoProgress`] for none).
+/// different dataset is refused unless `opts.force`, and so is a directory another process
+/// is generating into ([`DataError::Locked`]). When `bar` asks to stop, generation ends
+/// after the current shard with [`DataError::Interrupted`]; rerunning resumes. `bar`
+/// counts episodes (its length is set here; pass [`crate::NoProgress`] for none).
 pub fn generate(out: &Path, opts: &GenOptions, bar: &dyn Progress) -> Result<GenReport> {
     let start = Instant::now();
     let cfg = &opts.config;
@@ -252,6 +255,7 @@ pub fn generate(out: &Path, opts: &GenOptions, bar: &dyn Progress) -> Result<Gen
             (0..n).filter(|k| k % m == i).collect()
         }
     };
+    let _lock = DirLock::acquire(out)?;
     prepare_dir(out, cfg, opts.force, &mine)?;
     let robot = Robot::ur5()?;
     bar.set_length(mine.iter().map(|&k| cfg.shard_range(k).len() as u64).sum());
@@ -266,6 +270,16 @@ pub fn generate(out: &Path, opts: &GenOptions, bar: &dyn Progress) -> Result<Gen
             report.skipped.push(k);
             known.insert(k, e);
             continue;
+        }
+        if bar.stop_requested() {
+            return Err(DataError::Interrupted {
+                message: format!(
+                    "{} of this run's {} shards are complete in {}; run the same command again to resume",
+                    report.generated.len() + report.skipped.len(),
+                    mine.len(),
+                    out.display()
+                ),
+            });
         }
         let e = write_shard(out, cfg, &robot, k, bar)?;
         report.generated.push(k);

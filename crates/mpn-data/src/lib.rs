@@ -27,6 +27,7 @@ mod episode;
 mod error;
 mod generate;
 pub mod instruct;
+pub mod lock;
 mod manifest;
 mod merge;
 mod progress;

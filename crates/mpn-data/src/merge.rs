@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::generate::{describe_config, finalize, prepare_dir, write_atomic, GenReport};
+use crate::lock::DirLock;
 use crate::manifest::{parse_strict, ShardEntry, ShardRecord};
 use crate::shard::{parse_shard_name, read, shard_names, verified_shard};
 use crate::{DataError, Result};
@@ -73,6 +74,7 @@ pub fn merge(parts: &[PathBuf], out: &Path, force: bool) -> Result<GenReport> {
     }
     let mut indices: Vec<usize> = chosen.keys().copied().collect();
     indices.sort_unstable();
+    let _lock = DirLock::acquire(out)?;
     prepare_dir(out, &cfg, force, &indices)?;
     let mut report = GenReport {
         shards_total: cfg.shard_count(),

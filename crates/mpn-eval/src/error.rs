@@ -22,6 +22,13 @@ pub enum EvalError {
         /// Why it is rejected.
         message: String,
     },
+    /// The evaluation stopped at a batch boundary because a stop was requested (e.g.
+    /// SIGTERM); nothing was written.
+    #[error("interrupted: {message}")]
+    Interrupted {
+        /// What happened and how to continue.
+        message: String,
+    },
     /// The evaluated policy failed (its own error, kept as the source).
     #[error("policy: {0}")]
     Policy(#[source] Box<dyn std::error::Error + Send + Sync>),

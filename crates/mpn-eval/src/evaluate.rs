@@ -157,6 +157,16 @@ pub(crate) fn check_image_size<P: Policy + ?Sized>(policy: &P, cam: &CameraConfi
     Ok(())
 }
 
+/// Ends the evaluation with [`EvalError::Interrupted`] when `bar` asks to stop.
+fn stop_point(bar: &dyn Progress) -> Result<()> {
+    if bar.stop_requested() {
+        return Err(EvalError::Interrupted {
+            message: "evaluation stopped before it finished; no report was written (rerun to evaluate again)".into(),
+        });
+    }
+    Ok(())
+}
+
 pub(crate) fn policy_error(message: String) -> EvalError {
     EvalError::InvalidArgument {
         what: "policy",
@@ -183,6 +193,7 @@ fn run_condition<P: Policy + ?Sized>(
     let mut out = Vec::with_capacity(n);
     let mut start = 0;
     while start < n {
+        stop_point(bar)?;
         let end = (start + opts.batch_size).min(n);
         let t = Instant::now();
         let batch: Vec<(Scenario, Vec<u8>)> = (start..end)
@@ -273,6 +284,7 @@ fn run_uncertainty<P: Policy + ?Sized>(
     let per_call = (opts.batch_size / 2).max(1);
     let mut start = 0;
     while start < m {
+        stop_point(bar)?;
         let end = (start + per_call).min(m);
         let batch: Vec<(UncertaintyScenario, Vec<u8>)> = (start..end)
             .into_par_iter()

@@ -49,6 +49,17 @@ pub enum TrainError {
         /// Why, and how to proceed (e.g. `--force`).
         message: String,
     },
+    /// Training stopped after an optimizer step because a stop was requested (e.g. SIGTERM),
+    /// with a mid-epoch checkpoint written: `--resume` continues exactly.
+    #[error("interrupted at epoch {epoch} step {step}; the checkpoint in {} resumes exactly", dir.display())]
+    Interrupted {
+        /// The epoch in progress (1-based).
+        epoch: usize,
+        /// Optimizer steps completed.
+        step: u64,
+        /// The run directory holding the checkpoint.
+        dir: PathBuf,
+    },
     /// Training diverged or stopped improving.
     #[error("training stopped: {0}")]
     NotConverging(String),

@@ -37,6 +37,29 @@ pub struct TrainerState {
     pub best_val_loss: f64,
     /// Epoch of the best validation loss.
     pub best_epoch: usize,
+    /// Set when the run was interrupted part-way through epoch `epoch + 1` (graceful
+    /// preemption): how far that epoch got, so `--resume` continues it exactly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub in_epoch: Option<EpochProgress>,
+}
+
+/// How far an interrupted epoch got: its first `batches` batches are trained, and the
+/// sample-weighted loss sums so far (so its metrics line equals the uninterrupted run's).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EpochProgress {
+    /// Batches of the epoch already trained.
+    pub batches: usize,
+    /// Sum of batch loss × batch size.
+    pub loss: f64,
+    /// Sum of batch trajectory MSE × batch size.
+    pub trajectory: f64,
+    /// Sum of batch outlier-exposure hinge × batch size.
+    pub invalid: f64,
+    /// Samples trained in the epoch so far.
+    pub count: usize,
+    /// Training wall time of the epoch so far, seconds (informational).
+    pub wall_s: f64,
 }
 
 /// Where a run's files live.
@@ -144,14 +167,14 @@ pub fn load_weights(vm: &VarMap, path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Saves named tensors as safetensors at `path`, atomically.
+/// Saves named tensors as safetensors at `path`, atomically, with the same permissions as
+/// every other file of a run (serialized in memory, then [`mpn_data::atomic::write_atomic`]).
 pub fn save_tensors_atomic(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
-    let tmp = mpn_data::atomic::temp_path(path);
-    candle_core::safetensors::save(tensors, &tmp)?;
-    std::fs::File::open(&tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| TrainError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| TrainError::io(path, e))
+    let mut named: Vec<(&str, &Tensor)> = tensors.iter().map(|(k, v)| (k.as_str(), v)).collect();
+    named.sort_by_key(|(k, _)| *k);
+    let bytes = safetensors::serialize(named, None)
+        .map_err(|e| TrainError::corrupt(path, format!("cannot serialize tensors: {e}")))?;
+    Ok(mpn_data::atomic::write_atomic(path, &bytes)?)
 }
 
 /// Loads a safetensors file, turning any parse failure into [`TrainError::Corrupt`] naming

@@ -23,7 +23,7 @@ use crate::model::{JointNorm, Mpn};
 use crate::optim::{clip_grad_norm, lr_at, AdamW};
 use crate::run::{
     load_tensors, load_weights, named_vars, read_json, save_tensors_atomic, save_weights,
-    seed_init, write_json, RunDir, TrainerState,
+    seed_init, write_json, EpochProgress, RunDir, TrainerState,
 };
 use crate::{Result, TrainError};
 
@@ -114,9 +114,8 @@ pub fn train_on(
         {
             break;
         }
-        let t0 = Instant::now();
         let sums = run.train_epoch(train_split, total_steps, &mut opts, &mut clock)?;
-        let train_wall = t0.elapsed().as_secs_f64();
+        let t_val = Instant::now();
         let (val_loss, val_traj, val_goal) =
             evaluate_loss(&run.model, val_split, &run.norm, p, &run.device)?;
         let epoch = run.state.epoch + 1;
@@ -142,8 +141,8 @@ pub fn train_on(
                 p.lr,
                 p.final_lr_fraction,
             ),
-            samples_per_s: sums.count as f64 / train_wall,
-            wall_s: t0.elapsed().as_secs_f64(),
+            samples_per_s: sums.count as f64 / sums.wall_s.max(1e-9),
+            wall_s: sums.wall_s + t_val.elapsed().as_secs_f64(),
         };
         run.checkpoint(&m, improved)?;
         let inv = if p.invalid_per_batch > 0 {
@@ -189,17 +188,9 @@ struct Throughput {
     trained: usize,
 }
 
-/// Sample-weighted sums of one epoch's loss terms.
-#[derive(Default)]
-struct EpochSums {
-    loss: f64,
-    trajectory: f64,
-    invalid: f64,
-    count: usize,
-}
-
 /// An open run: its directory, config, model, optimizer and resume state.
 struct Run {
+    _lock: mpn_data::lock::DirLock,
     dir: RunDir,
     cfg: RunConfig,
     norm: JointNorm,
@@ -224,6 +215,11 @@ impl Run {
         let dir = RunDir {
             root: opts.out.to_path_buf(),
         };
+        // One writer per run directory; with the lock held, temporaries of a writer that
+        // was killed mid-write can go.
+        let lock = mpn_data::lock::DirLock::acquire(&dir.root)?;
+        mpn_data::atomic::remove_stale_temps(&dir.root)?;
+        mpn_data::atomic::remove_stale_temps(&dir.root.join("best"))?;
         std::fs::create_dir_all(dir.root.join("best")).map_err(|e| TrainError::io(&dir.root, e))?;
         // Config: fixed at the first invocation; a resume must match it.
         let mut cfg = cfg.clone();
@@ -281,10 +277,12 @@ impl Run {
                     step: 0,
                     best_val_loss: f64::INFINITY,
                     best_epoch: 0,
+                    in_epoch: None,
                 }
             }
         };
         Ok(Run {
+            _lock: lock,
             dir,
             cfg,
             norm,
@@ -304,16 +302,20 @@ impl Run {
         total_steps: u64,
         opts: &mut TrainOptions<'_>,
         clock: &mut Throughput,
-    ) -> Result<EpochSums> {
-        let p = &self.cfg.train;
+    ) -> Result<EpochProgress> {
+        let (seed, batch_size) = (self.cfg.train.seed, self.cfg.train.batch_size);
         let epoch = self.state.epoch + 1;
         let mut order: Vec<usize> = (0..train_split.len()).collect();
         order.shuffle(&mut ChaCha8Rng::seed_from_u64(
-            p.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         ));
-        let mut sums = EpochSums::default();
-        for chunk in order.chunks(p.batch_size) {
+        // A run interrupted mid-epoch continues after its last trained batch.
+        let mut sums = self.state.in_epoch.take().unwrap_or_default();
+        let t0 = Instant::now() - std::time::Duration::from_secs_f64(sums.wall_s.max(0.0));
+        for chunk in order.chunks(batch_size).skip(sums.batches) {
             let value = self.step(train_split, chunk, total_steps, &mut sums)?;
+            sums.batches += 1;
+            sums.wall_s = t0.elapsed().as_secs_f64();
             clock.trained += chunk.len();
             if let Some(cb) = opts.on_step.as_mut() {
                 cb(self.state.step, value);
@@ -324,6 +326,10 @@ impl Run {
                 sums.loss / sums.count as f64,
                 clock.trained as f64 / clock.start.elapsed().as_secs_f64()
             ));
+            let last = sums.batches * batch_size >= train_split.len();
+            if opts.progress.stop_requested() && !last {
+                return Err(self.interrupt(sums));
+            }
         }
         Ok(sums)
     }
@@ -334,7 +340,7 @@ impl Run {
         data: &SplitData,
         chunk: &[usize],
         total_steps: u64,
-        sums: &mut EpochSums,
+        sums: &mut EpochProgress,
     ) -> Result<f64> {
         let p = &self.cfg.train;
         // Every dropout mask comes from the model's seeded stream: reseed it per step from
@@ -375,6 +381,28 @@ impl Run {
         sums.invalid += terms.invalid * w;
         sums.count += chunk.len();
         Ok(value)
+    }
+
+    /// Writes the mid-epoch checkpoint of a requested stop (weights, optimizer, and the
+    /// state with the epoch's progress) and returns the error that reports it.
+    fn interrupt(&mut self, sums: EpochProgress) -> TrainError {
+        let epoch = self.state.epoch + 1;
+        let step = self.state.step;
+        self.state.in_epoch = Some(sums);
+        let saved = save_weights(&self.vm, &self.dir.model())
+            .and_then(|_| {
+                let (moments, _) = self.opt.state();
+                save_tensors_atomic(&self.dir.optimizer(), &moments.into_iter().collect())
+            })
+            .and_then(|_| write_json(&self.dir.state(), &self.state));
+        match saved {
+            Ok(()) => TrainError::Interrupted {
+                epoch,
+                step,
+                dir: self.dir.root.clone(),
+            },
+            Err(e) => e,
+        }
     }
 
     /// Writes the end-of-epoch checkpoint: weights and optimizer first, then the metrics

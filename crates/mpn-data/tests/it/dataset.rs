@@ -32,9 +32,14 @@ fn gen(
 }
 
 /// File name → bytes of every file in `dir`.
+/// The dataset's files by name (the writer's `.lock` is bookkeeping, not data).
 fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     std::fs::read_dir(dir)
         .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .map_or(true, |e| !e.file_name().to_string_lossy().starts_with('.'))
+        })
         .map(|e| {
             let e = e.unwrap();
             (

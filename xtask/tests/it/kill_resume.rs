@@ -3,7 +3,6 @@
 //! continues the killed run.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use mpn_train::checkpoint::MpnPolicy;
@@ -11,11 +10,7 @@ use mpn_train::metrics::read_metrics;
 use mpn_train::run::{read_json, TrainerState};
 use mpn_train::RunConfig;
 
-fn xtask() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_xtask"));
-    c.env("RAYON_NUM_THREADS", "2");
-    c
-}
+use crate::xtask;
 
 fn check_run_dir(run: &Path) -> Option<TrainerState> {
     let state_path = run.join("state.json");
