@@ -39,17 +39,21 @@ use serde::{Deserialize, Serialize};
 use crate::{DataError, Result};
 
 mod features;
+mod morphology;
+mod parse;
 mod words;
 
 pub use features::{minimal_feature_sets, Features};
+pub use parse::{bowl_words, object_words};
 use words::{all_lexicons, slot_lexicon};
 pub use words::{
-    color_words, shape_words, size_words, Lexicon, Template, CARRY_VERBS, DROP_VERBS, MOVE_VERBS,
-    NOUNS, OBJECTS, PUT_VERBS, TEMPLATES,
+    color_words, object_adjectives, shape_words, size_words, Lexicon, Template, CARRY_VERBS,
+    COLOR_MODIFIERS, DROP_VERBS, MOVE_VERBS, NOUNS, OBJECTS, PREFIXES, PUT_VERBS, SUFFIXES,
+    TEMPLATES,
 };
 
 /// Version of the word lists, templates and sampling rules; recorded in dataset manifests.
-pub const INSTRUCT_VERSION: u32 = 1;
+pub const INSTRUCT_VERSION: u32 = 2;
 
 /// Which part of the vocabulary and templates a sentence may use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -174,12 +178,77 @@ pub fn training_invalid_command(kinds: &[BowlKind], scene_seed: u64) -> Result<S
     Ok(describe_absent(kinds, kind, Split::Train, &mut rng)?.text)
 }
 
+/// How much of everyday phrasing a command carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Style {
+    /// Template, slot words and target phrase only (what [`for_each_sentence`] lists).
+    Plain,
+    /// Plus, each with its own probability, the decorations people add: a polite or
+    /// filler prefix and suffix ([`PREFIXES`], [`SUFFIXES`]; imperative templates only), a
+    /// colour modifier ([`COLOR_MODIFIERS`]: `dark blue`) and an adjective on the carried
+    /// object ([`object_adjectives`]: `the red cube`, never a feature of the target).
+    People,
+}
+
+/// Probability of a prefix on an imperative template ([`Style::People`]).
+pub const P_PREFIX: f64 = 0.3;
+/// Probability of a suffix on an imperative template.
+pub const P_SUFFIX: f64 = 0.15;
+/// Probability of a modifier before a named colour.
+pub const P_COLOR_MODIFIER: f64 = 0.2;
+/// Probability of an adjective on the carried object (templates with `{obj}`).
+pub const P_OBJECT_ADJECTIVE: f64 = 0.2;
+
+/// Which decorations a sentence plan carries.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Decor {
+    prefix: bool,
+    suffix: bool,
+    color_modifier: bool,
+    object_adjective: bool,
+}
+
+impl Decor {
+    fn draw<R: Rng + ?Sized>(style: Style, template: &Template, rng: &mut R) -> Decor {
+        if style == Style::Plain {
+            return Decor::default();
+        }
+        let imperative = template.text.starts_with("{move}")
+            || template.text.starts_with("{drop}")
+            || template.text.starts_with("{put}")
+            || template.text.starts_with("{carry}");
+        let prefix = rng.random_bool(P_PREFIX) && imperative;
+        let suffix = rng.random_bool(P_SUFFIX) && imperative && !prefix;
+        let color_modifier = rng.random_bool(P_COLOR_MODIFIER);
+        let object_adjective = rng.random_bool(P_OBJECT_ADJECTIVE);
+        Decor {
+            prefix,
+            suffix,
+            color_modifier,
+            object_adjective,
+        }
+    }
+}
+
 /// A command naming exactly `features` of `kind` (the low-level generator behind
-/// [`describe`]): a template and words drawn uniformly with `rng` from `split`'s part.
+/// [`describe`]): a template and words drawn uniformly with `rng` from `split`'s part, in
+/// [`Style::People`].
 pub fn describe_kind<R: Rng + ?Sized>(
     kind: BowlKind,
     features: Features,
     split: Split,
+    rng: &mut R,
+) -> Instruction {
+    describe_kind_styled(kind, features, split, Style::People, rng)
+}
+
+/// [`describe_kind`] in the given [`Style`].
+pub fn describe_kind_styled<R: Rng + ?Sized>(
+    kind: BowlKind,
+    features: Features,
+    split: Split,
+    style: Style,
     rng: &mut R,
 ) -> Instruction {
     let templates: Vec<usize> = (0..TEMPLATES.len())
@@ -188,7 +257,8 @@ pub fn describe_kind<R: Rng + ?Sized>(
     let template = templates[rng.random_range(0..templates.len())];
     let forms = Form::for_features(features);
     let form = forms[rng.random_range(0..forms.len())];
-    let plan = plan(template, kind, features, form);
+    let decor = Decor::draw(style, &TEMPLATES[template], rng);
+    let plan = plan(template, kind, features, form, decor);
     let choices: Vec<Lexicon> = plan.iter().filter_map(Piece::lexicon).collect();
     let mut picks: Vec<usize> = match split {
         Split::Train => choices
@@ -221,8 +291,8 @@ pub fn describe_kind<R: Rng + ?Sized>(
     }
 }
 
-/// Calls `f` once for every sentence [`describe_kind`]`(kind, features, split, _)` can
-/// produce (every template, word and phrase form of the split; for
+/// Calls `f` once for every sentence [`describe_kind_styled`]`(kind, features, split,
+/// Style::Plain, _)` can produce (every template, word and phrase form of the split; for
 /// [`Split::HeldOut`] only the combinations that use a held-out word or template). A
 /// string may be produced more than once (e.g. both adjective orders coincide when only
 /// two features are named and one of them is the colour).
@@ -238,7 +308,7 @@ pub fn for_each_sentence(
             continue;
         }
         for &form in Form::for_features(features) {
-            let plan = plan(template, kind, features, form);
+            let plan = plan(template, kind, features, form, Decor::default());
             let choices: Vec<Lexicon> = plan.iter().filter_map(Piece::lexicon).collect();
             let limits: Vec<usize> = choices
                 .iter()
@@ -289,16 +359,24 @@ pub fn vocabulary() -> BTreeSet<String> {
         words.insert(w.to_string());
     }
     for l in all_lexicons() {
-        words.extend(l.words().map(str::to_string));
+        words.extend(l.words().flat_map(|w| w.split(' ')).map(str::to_string));
     }
     words
 }
 
-/// The held-out words (every lexicon's held-out part).
+/// The held-out words: every word of a lexicon's held-out entries that no training entry
+/// uses (a held-out entry such as `would you kindly` is recognised by `kindly`).
 pub fn held_out_words() -> BTreeSet<String> {
-    all_lexicons()
+    let lexicons = all_lexicons();
+    let train: BTreeSet<&str> = lexicons
         .iter()
-        .flat_map(|l| l.held_out.iter().map(|w| w.to_string()))
+        .flat_map(|l| l.train.iter().flat_map(|w| w.split(' ')))
+        .collect();
+    lexicons
+        .iter()
+        .flat_map(|l| l.held_out.iter().flat_map(|w| w.split(' ')))
+        .filter(|w| !train.contains(w))
+        .map(str::to_string)
         .collect()
 }
 
@@ -342,7 +420,13 @@ impl Piece {
     }
 }
 
-fn plan(template: usize, kind: BowlKind, features: Features, form: Form) -> Vec<Piece> {
+fn plan(
+    template: usize,
+    kind: BowlKind,
+    features: Features,
+    form: Form,
+    decor: Decor,
+) -> Vec<Piece> {
     let adj = |c: Condition| match c {
         Condition::Size => size_words(kind.size),
         Condition::Shape => shape_words(kind.shape),
@@ -352,12 +436,25 @@ fn plan(template: usize, kind: BowlKind, features: Features, form: Form) -> Vec<
         Form::PreSizeColorShape => &[Condition::Size, Condition::Color, Condition::Shape],
         _ => &[Condition::Size, Condition::Shape, Condition::Color],
     };
-    let adjs: Vec<Lexicon> = order
+    let mut adjs: Vec<Piece> = Vec::new();
+    let named: Vec<Condition> = order
         .iter()
-        .filter(|c| features.contains(**c))
-        .map(|c| adj(*c))
+        .copied()
+        .filter(|c| features.contains(*c))
         .collect();
+    for (i, c) in named.iter().enumerate() {
+        if form == Form::Post && i + 1 == named.len() && i > 0 {
+            adjs.push(Piece::Lit("and"));
+        }
+        if *c == Condition::Color && decor.color_modifier {
+            adjs.push(Piece::Choice(COLOR_MODIFIERS));
+        }
+        adjs.push(Piece::Choice(adj(*c)));
+    }
     let mut out = Vec::new();
+    if decor.prefix {
+        out.push(Piece::Choice(PREFIXES));
+    }
     for tok in TEMPLATES[template].text.split(' ') {
         if tok == "{tgt}" {
             match form {
@@ -365,23 +462,24 @@ fn plan(template: usize, kind: BowlKind, features: Features, form: Form) -> Vec<
                     out.push(Piece::Choice(NOUNS));
                     out.push(Piece::Lit("that"));
                     out.push(Piece::Lit("is"));
-                    for (i, a) in adjs.iter().enumerate() {
-                        if i + 1 == adjs.len() && i > 0 {
-                            out.push(Piece::Lit("and"));
-                        }
-                        out.push(Piece::Choice(*a));
-                    }
+                    out.extend(adjs.iter().copied());
                 }
                 _ => {
-                    out.extend(adjs.iter().map(|a| Piece::Choice(*a)));
+                    out.extend(adjs.iter().copied());
                     out.push(Piece::Choice(NOUNS));
                 }
             }
+        } else if tok == "{obj}" && decor.object_adjective {
+            out.push(Piece::Choice(object_adjectives()));
+            out.push(Piece::Choice(OBJECTS));
         } else if let Some(l) = slot_lexicon(tok) {
             out.push(Piece::Choice(l));
         } else {
             out.push(Piece::Lit(tok));
         }
+    }
+    if decor.suffix {
+        out.push(Piece::Choice(SUFFIXES));
     }
     out
 }
@@ -404,6 +502,8 @@ fn render(plan: &[Piece], picks: &[usize], out: &mut String) {
 
 #[cfg(test)]
 mod tests {
+    use mpn_sim::{Color, Shape, Size};
+
     use super::*;
 
     #[test]
@@ -434,5 +534,27 @@ mod tests {
         assert!(all.contains(&"move towards the bowl that is large round and red".to_string()));
         assert!(all.contains(&"move towards the big crimson rounded dish".to_string()));
         assert!(all.contains(&"release the block over the large round red bowl".to_string()));
+    }
+}
+
+#[cfg(test)]
+mod samples {
+    use rand::SeedableRng;
+
+    use super::*;
+
+    /// `cargo test -p mpn-data samples -- --ignored --nocapture` prints generated commands.
+    #[test]
+    #[ignore]
+    fn print_samples() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for kind in mpn_sim::BowlKind::ALL.iter().take(10) {
+            for f in Features::subsets().into_iter().skip(1) {
+                for split in [Split::Train, Split::HeldOut] {
+                    let i = describe_kind(*kind, f, split, &mut rng);
+                    println!("{split:?} {:?}: {}", f, i.text);
+                }
+            }
+        }
     }
 }

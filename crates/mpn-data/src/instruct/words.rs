@@ -1,7 +1,12 @@
 //! The generator's vocabulary: synonym lexicons per slot and bowl feature, each split into
-//! training and held-out words, and the sentence templates.
+//! training and held-out words, the optional decorations people add (politeness, colour
+//! modifiers, words about the carried object), and the sentence templates.
+
+use std::sync::OnceLock;
 
 use mpn_sim::{Color, Shape, Size};
+
+use super::morphology::degree_forms;
 
 /// A synonym list, split into the words training may use and the held-out ones.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,9 +84,56 @@ pub const NOUNS: Lexicon = Lexicon {
         "bin",
         "tub",
         "receptacle",
+        "one",
     ],
     held_out: &["vessel"],
 };
+
+/// Politeness and filler before an imperative command (optional `{pre}` decoration).
+pub const PREFIXES: Lexicon = Lexicon {
+    train: &[
+        "please",
+        "could you",
+        "can you",
+        "now",
+        "okay",
+        "just",
+        "okay now",
+        "would you please",
+    ],
+    held_out: &["kindly", "would you kindly"],
+};
+/// Politeness after an imperative command (optional decoration).
+pub const SUFFIXES: Lexicon = Lexicon {
+    train: &["please", "thanks", "now"],
+    held_out: &["cheers"],
+};
+/// Words that shade a colour without changing which colour it is (optional decoration
+/// before a colour adjective: `dark blue`).
+pub const COLOR_MODIFIERS: Lexicon = Lexicon {
+    train: &["dark", "light", "bright"],
+    held_out: &["pale", "deep"],
+};
+
+/// Adjectives that may describe the carried object (`the red cube`): every training
+/// colour and size word. They are distractors — they never name the target — so only
+/// training words are used, in both splits.
+pub fn object_adjectives() -> Lexicon {
+    static L: OnceLock<Lexicon> = OnceLock::new();
+    *L.get_or_init(|| {
+        let mut words: Vec<&'static str> = Vec::new();
+        for c in Color::ALL {
+            words.extend(color_words(c).train);
+        }
+        for s in Size::ALL {
+            words.extend(size_words(s).train);
+        }
+        Lexicon {
+            train: Box::leak(words.into_boxed_slice()),
+            held_out: &[],
+        }
+    })
+}
 
 /// Synonyms of a colour.
 pub fn color_words(c: Color) -> Lexicon {
@@ -109,8 +161,38 @@ pub fn color_words(c: Color) -> Lexicon {
     }
 }
 
-/// Synonyms of a size.
+/// Synonyms of a size, with the comparative and superlative forms of each that the
+/// grounded lexicon lists (`bigger`, `smallest`, …; see [`super::morphology`]). A form is
+/// held out when its base word is, and the superlative of the first (canonical) word of
+/// each size is held out too (`largest`, `smallest`), so held-out commands test degree
+/// forms the network never saw.
 pub fn size_words(s: Size) -> Lexicon {
+    static L: OnceLock<[Lexicon; 2]> = OnceLock::new();
+    L.get_or_init(|| Size::ALL.map(|s| with_degree_forms(base_size_words(s))))[s.index()]
+}
+
+fn with_degree_forms(base: Lexicon) -> Lexicon {
+    let mut train = base.train.to_vec();
+    let mut held_out = base.held_out.to_vec();
+    for f in degree_forms() {
+        if !base.words().any(|w| w == f.base) {
+            continue;
+        }
+        if base.held_out.contains(&f.base) || (f.superlative && base.train.first() == Some(&f.base))
+        {
+            held_out.push(f.word);
+        } else {
+            train.push(f.word);
+        }
+    }
+    // Built once per process (a `OnceLock`), so the two small leaks are bounded.
+    Lexicon {
+        train: Box::leak(train.into_boxed_slice()),
+        held_out: Box::leak(held_out.into_boxed_slice()),
+    }
+}
+
+fn base_size_words(s: Size) -> Lexicon {
     match s {
         Size::Large => Lexicon {
             train: &["large", "big", "giant", "massive"],
@@ -137,7 +219,8 @@ pub fn shape_words(s: Shape) -> Lexicon {
     }
 }
 
-/// Every lexicon: the slot fillers, the nouns, then each colour's, size's and shape's.
+/// Every lexicon: the slot fillers, the nouns, the decorations, then each colour's, size's
+/// and shape's.
 pub(crate) fn all_lexicons() -> Vec<Lexicon> {
     let mut lexicons = vec![
         MOVE_VERBS,
@@ -146,6 +229,9 @@ pub(crate) fn all_lexicons() -> Vec<Lexicon> {
         CARRY_VERBS,
         OBJECTS,
         NOUNS,
+        PREFIXES,
+        SUFFIXES,
+        COLOR_MODIFIERS,
     ];
     lexicons.extend(Color::ALL.map(color_words));
     lexicons.extend(Size::ALL.map(size_words));

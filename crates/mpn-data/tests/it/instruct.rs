@@ -5,9 +5,10 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 use std::hash::{DefaultHasher, Hash, Hasher};
 
 use mpn_data::instruct::{
-    color_words, describe, describe_absent, describe_kind, for_each_sentence, held_out_words,
-    minimal_feature_sets, shape_words, size_words, vocabulary, Features, Split, CARRY_VERBS,
-    DROP_VERBS, MOVE_VERBS, NOUNS, OBJECTS, PUT_VERBS, TEMPLATES,
+    bowl_words, color_words, describe, describe_absent, describe_kind, describe_kind_styled,
+    for_each_sentence, held_out_words, minimal_feature_sets, shape_words, size_words, vocabulary,
+    Features, Split, Style, CARRY_VERBS, DROP_VERBS, MOVE_VERBS, NOUNS, OBJECTS, PUT_VERBS,
+    TEMPLATES,
 };
 use mpn_sim::{sample_scene, BowlKind, Color, Condition, SceneSpec, Shape, Size};
 use rand::{Rng, SeedableRng};
@@ -58,11 +59,12 @@ fn value(kind: BowlKind, c: Condition) -> usize {
     }
 }
 
-/// The features (and checks their values) that the adjectives of `text` name.
+/// The features (and checks their values) that the adjectives of `text` name about a bowl
+/// (adjectives of the carried object are distractors, see [`bowl_words`]).
 fn named_features(text: &str, kind: BowlKind) -> Features {
     let adj = adjectives();
     let mut f = Features::NONE;
-    for w in text.split(' ') {
+    for w in bowl_words(text) {
         if let Some(&(c, v)) = adj.get(w) {
             assert!(!f.contains(c), "`{text}` names {} twice", c.name());
             assert_eq!(
@@ -305,7 +307,7 @@ fn enumeration_matches_the_generator() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let mut drawn = HashSet::new();
         for _ in 0..20_000 {
-            let s = describe_kind(kind, f, split, &mut rng);
+            let s = describe_kind_styled(kind, f, split, Style::Plain, &mut rng);
             assert!(
                 all.contains(&s.text),
                 "{split:?}: `{}` not enumerated",
