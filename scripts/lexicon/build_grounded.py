@@ -44,7 +44,7 @@ from Debian's ``wordnet-base``)::
     python3 scripts/lexicon/build_grounded.py \\
         --matplotlib /tmp/mpl/matplotlib-3.10.8-cp311-cp311-manylinux2014_x86_64.manylinux_2_17_x86_64.whl \\
         --wordnet /usr/share/wordnet --glove-vocab assets/glove/vocab.txt \\
-        --instruct crates/mpn-train/src/instruct.rs \\
+        --instruct crates/mpn-data/src/instruct/words.rs \\
         --out assets/lexicon/grounded.tsv --out-oov assets/lexicon/grounded_oov.tsv \\
         --report assets/lexicon/build_report.txt
 """
@@ -210,6 +210,33 @@ def parse_color_dicts(src: bytes, where: str) -> tuple[dict[str, str], dict[str,
             raise InputError(f"{where}: no literal dict {name}")
     xkcd = {k.removeprefix("xkcd:"): v for k, v in found["XKCD_COLORS"].items()}
     return xkcd, found["CSS4_COLORS"]
+
+
+# A survey word that begins at least MODIFIER_MIN_NAMES multi-word names ("dark blue",
+# "dark green", …) whose hues disagree is a modifier: as a name of its own ("dark") its
+# colour says nothing about the colour it modifies. Hue agreement is the mean resultant
+# length of the names' (a*, b*) directions, chroma-weighted: 1 when every name has the
+# same hue ("blue green", "blue grey" stay blue-ish), near 0 when they point everywhere.
+MODIFIER_MIN_NAMES = 10
+MODIFIER_MAX_COHERENCE = 0.55
+
+
+def colour_modifiers(xkcd: dict[str, str]) -> dict[str, tuple[int, float]]:
+    by_first: dict[str, list[tuple[float, float, float]]] = {}
+    for name in sorted(xkcd):
+        words = fold(name).split(" ")
+        if len(words) >= 2:
+            by_first.setdefault(words[0], []).append(srgb_to_lab(hex_to_rgb(xkcd[name])))
+    out: dict[str, tuple[int, float]] = {}
+    for w, labs in sorted(by_first.items()):
+        chroma = sum((a * a + b * b) ** 0.5 for _, a, b in labs)
+        if len(labs) < MODIFIER_MIN_NAMES or chroma == 0:
+            continue
+        sa, sb = sum(a for _, a, _ in labs), sum(b for _, _, b in labs)
+        coherence = (sa * sa + sb * sb) ** 0.5 / chroma
+        if coherence < MODIFIER_MAX_COHERENCE:
+            out[w] = (len(labs), coherence)
+    return out
 
 
 def fold(name: str) -> str:
@@ -466,11 +493,17 @@ def build(args: argparse.Namespace) -> None:
         return rows.setdefault(w, Row(w))
 
     # -- colours
+    modifiers = colour_modifiers(xkcd)
+    for w in sorted(modifiers):
+        note("modifier", f"{w}: begins {modifiers[w][0]} multi-word survey names whose hues disagree (coherence {modifiers[w][1]:.2f}); a modifier, not a colour")
     n_xkcd = n_css = n_multi = 0
     for name in sorted(xkcd):
         w = fold(name)
         if " " in w:
             n_multi += 1
+            continue
+        if w in modifiers:
+            note("drop-color", f"xkcd:{name}: a modifier (see `modifier`)")
             continue
         if not WORD_RE.match(w):
             note("drop-color", f"xkcd:{name}: not a single lowercase ASCII word")
@@ -692,7 +725,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--glove-vocab", type=Path, default=Path("assets/glove/vocab.txt"),
                    help="GloVe subset vocabulary, one word per line (default %(default)s)")
     p.add_argument("--instruct", type=Path, default=None,
-                   help="instruction generator source (crates/mpn-train/src/instruct.rs): words it uses "
+                   help="instruction generator source (crates/mpn-data/src/instruct/words.rs): words it uses "
                         "outside size/shape/colour get no features")
     p.add_argument("--out", type=Path, required=True, help="output TSV (words in the GloVe vocabulary)")
     p.add_argument("--out-oov", type=Path, default=None,

@@ -1,4 +1,4 @@
-"""Read the word lists of the instruction generator (``crates/mpn-train/src/instruct.rs``).
+"""Read the word lists of the instruction generator (``crates/mpn-data/src/instruct/words.rs``).
 
 Shared by ``build_grounded.py`` (which words the generator uses in a non-feature role)
 and ``proxy.py`` (the training and held-out synonyms of every bowl feature). The Rust
@@ -58,31 +58,45 @@ def _strip_comments(src: str) -> str:
 
 
 def read_instruct(path: Path) -> InstructLists:
-    if not path.is_file():
+    # The generator is a module directory (crates/mpn-data/src/instruct/): read every file.
+    if path.is_dir():
+        files = sorted(path.glob("*.rs"))
+    elif path.is_file():
+        files = [path]
+    else:
+        files = []
+    if not files:
         raise FileNotFoundError(f"instruction generator source not found: {path}")
-    src = _strip_comments(path.read_text(encoding="utf-8"))
+    src = _strip_comments("\n".join(f.read_text(encoding="utf-8") for f in files))
 
     others: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}
+    # Multi-word entries ("could you") contribute each word.
     for m in re.finditer(r"pub const (\w+): Lexicon = Lexicon \{(.*?)\};", src, re.S):
         body = m.group(2)
         t = re.search(r"train: &\[(.*?)\]", body, re.S)
         h = re.search(r"held_out: &\[(.*?)\]", body, re.S)
         if not t or not h:
             raise InstructParseError(f"{path}: cannot read lexicon {m.group(1)}")
-        others[m.group(1)] = (_strings(t.group(1)), _strings(h.group(1)))
+        split = lambda xs: tuple(w for x in xs for w in x.split(" "))  # noqa: E731
+        others[m.group(1)] = (split(_strings(t.group(1))), split(_strings(h.group(1))))
     if not others:
         raise InstructParseError(f"{path}: no `pub const X: Lexicon` found")
 
     features: list[FeatureLexicon] = []
     for feat in ("color", "size", "shape"):
-        fm = re.search(rf"pub fn {feat}_words\([^)]*\) -> Lexicon \{{(.*?)\n\}}", src, re.S)
-        if not fm:
-            raise InstructParseError(f"{path}: cannot find `pub fn {feat}_words`")
-        arms = re.findall(
-            r"\w+::(\w+) => Lexicon \{\s*train: &\[(.*?)\],\s*held_out: &\[(.*?)\],?\s*\}",
-            fm.group(1),
-            re.S,
-        )
+        # The hand-written synonyms: `{feat}_words`, or `base_{feat}_words` where the public
+        # function adds derived forms (the size words' comparatives) at run time.
+        arms = []
+        for fm in re.finditer(
+            rf"fn (?:base_)?{feat}_words\([^)]*\) -> Lexicon \{{(.*?)\n\}}", src, re.S
+        ):
+            arms = re.findall(
+                r"\w+::(\w+) => Lexicon \{\s*train: &\[(.*?)\],\s*held_out: &\[(.*?)\],?\s*\}",
+                fm.group(1),
+                re.S,
+            )
+            if len(arms) >= 2:
+                break
         if len(arms) < 2:
             raise InstructParseError(f"{path}: cannot read the arms of `{feat}_words`")
         for value, train, held in arms:

@@ -45,7 +45,7 @@ mod words;
 
 pub use features::{minimal_feature_sets, Features};
 pub use parse::{bowl_words, object_words};
-use words::{all_lexicons, slot_lexicon};
+use words::{all_lexicons, slot_lexicon, PHRASE_WORDS};
 pub use words::{
     color_words, object_adjectives, shape_words, size_words, Lexicon, Template, CARRY_VERBS,
     COLOR_MODIFIERS, DROP_VERBS, MOVE_VERBS, NOUNS, OBJECTS, PREFIXES, PUT_VERBS, SUFFIXES,
@@ -380,8 +380,6 @@ pub fn held_out_words() -> BTreeSet<String> {
         .collect()
 }
 
-/// Literal words of target phrases in the post-nominal form.
-const PHRASE_WORDS: [&str; 3] = ["that", "is", "and"];
 
 /// How the target phrase places its adjectives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -239,6 +239,9 @@ pub(crate) fn all_lexicons() -> Vec<Lexicon> {
     lexicons
 }
 
+/// Literal words of target phrases in the post-nominal form.
+pub(crate) const PHRASE_WORDS: [&str; 3] = ["that", "is", "and"];
+
 /// A sentence template: words separated by single spaces; `{move}`, `{drop}`, `{put}`,
 /// `{carry}` and `{obj}` are filled from [`MOVE_VERBS`], [`DROP_VERBS`], [`PUT_VERBS`],
 /// [`CARRY_VERBS`] and [`OBJECTS`]; `{tgt}` becomes the target phrase (noun + adjectives).

@@ -1,0 +1,124 @@
+//! Typo tolerance: a word that is not in the vocabulary but within a small edit distance of
+//! a vocabulary word is read as that word (`pinkk` → `pink`). A real word is never
+//! corrected, only unknown ones; ties between candidates at the same distance go to the
+//! caller's preferred words (the task's lexicon), then to the more frequent word.
+//!
+//! Distance is the optimal-string-alignment edit distance (insertions, deletions,
+//! substitutions and adjacent transpositions, each 1; `strsim::osa_distance`): one edit for
+//! words of up to [`LONG_WORD`] − 1 letters, two for longer ones.
+
+use std::collections::{HashMap, HashSet};
+
+/// Words of at least this many letters may be two edits away from their correction.
+pub const LONG_WORD: usize = 8;
+/// Words shorter than this are never corrected (too many real words are one edit away).
+pub const MIN_WORD: usize = 3;
+
+/// One correction made while reading a sentence.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Correction {
+    /// The word as typed (lowercased).
+    pub from: String,
+    /// The vocabulary word it was read as.
+    pub to: String,
+}
+
+/// Finds the vocabulary word an unknown word most likely misspells.
+#[derive(Clone, Debug, Default)]
+pub struct Corrector {
+    /// Vocabulary words by length (characters), each with its frequency rank.
+    by_len: HashMap<usize, Vec<(usize, String)>>,
+    known: HashSet<String>,
+    preferred: HashSet<String>,
+}
+
+impl Corrector {
+    /// A corrector over `vocabulary` (most frequent first: the order is the tie-break of
+    /// last resort) that prefers `preferred` words among candidates at the same distance.
+    pub fn new<I, P>(vocabulary: I, preferred: P) -> Self
+    where
+        I: IntoIterator<Item = String>,
+        P: IntoIterator<Item = String>,
+    {
+        let mut c = Corrector::default();
+        for (rank, w) in vocabulary.into_iter().enumerate() {
+            if c.known.insert(w.clone()) && is_word(&w) {
+                c.by_len.entry(w.chars().count()).or_default().push((rank, w));
+            }
+        }
+        c.preferred = preferred.into_iter().collect();
+        c
+    }
+
+    /// Whether `word` is in the vocabulary.
+    pub fn knows(&self, word: &str) -> bool {
+        self.known.contains(word)
+    }
+
+    /// The correction of `word`, or `None` when it is a vocabulary word, not a plain
+    /// lowercase word of at least [`MIN_WORD`] letters, or no vocabulary word is close.
+    pub fn correct(&self, word: &str) -> Option<String> {
+        if self.known.contains(word) || !is_word(word) {
+            return None;
+        }
+        let len = word.chars().count();
+        if len < MIN_WORD {
+            return None;
+        }
+        let max = if len >= LONG_WORD { 2 } else { 1 };
+        let mut best: Option<(usize, bool, usize, &str)> = None;
+        for l in len.saturating_sub(max)..=len + max {
+            for (rank, cand) in self.by_len.get(&l).into_iter().flatten() {
+                let d = strsim::osa_distance(word, cand);
+                if d > max {
+                    continue;
+                }
+                let key = (d, !self.preferred.contains(cand), *rank, cand.as_str());
+                if best.is_none_or(|b| key < b) {
+                    best = Some(key);
+                }
+            }
+        }
+        best.map(|(_, _, _, w)| w.to_string())
+    }
+}
+
+/// Lowercase letters only (ASCII or not): numbers, punctuation and mixed tokens are never
+/// corrected.
+fn is_word(w: &str) -> bool {
+    !w.is_empty() && w.chars().all(|c| c.is_alphabetic() && !c.is_uppercase())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn corrector() -> Corrector {
+        let vocab = ["the", "pink", "pin", "blue", "blow", "bile", "square", "sapphire", "red"];
+        Corrector::new(
+            vocab.iter().map(|s| s.to_string()),
+            ["pink", "blue", "square", "sapphire", "red"].map(String::from),
+        )
+    }
+
+    #[test]
+    fn typos_round_trip_and_real_words_stay() {
+        let c = corrector();
+        for (typo, want) in [
+            ("pinkk", "pink"),
+            ("bleu", "blue"),
+            ("blie", "blue"),
+            ("sqaure", "square"),
+            ("sapphrie", "sapphire"),
+            ("saphire", "sapphire"),
+        ] {
+            assert_eq!(c.correct(typo).as_deref(), Some(want), "{typo}");
+        }
+        for real in ["pin", "blow", "bile", "the", "red"] {
+            assert_eq!(c.correct(real), None, "{real} is a word");
+        }
+        assert_eq!(c.correct("xq"), None, "too short");
+        assert_eq!(c.correct("zzzzzz"), None, "nothing close");
+        assert_eq!(c.correct("p1nk"), None, "not a plain word");
+    }
+}
