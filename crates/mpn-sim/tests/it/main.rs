@@ -2,6 +2,7 @@
 
 mod camera;
 mod demo;
+mod golden;
 mod hostile;
 mod kinematics;
 mod scenes;
