@@ -84,6 +84,16 @@ pub enum SimError {
         /// The size of the jump, radians.
         jump_rad: f64,
     },
+    /// No attempt of [`crate::first_solvable_scene`] gave a scene that could be sampled and
+    /// demonstrated.
+    #[error("no solvable scene in {attempts} attempts (last error: {last})")]
+    NoSolvableScene {
+        /// How many scenes were tried ([`crate::MAX_SCENE_ATTEMPTS`]).
+        attempts: u32,
+        /// Why the last attempt was rejected (an error for which [`SimError::is_resample`]
+        /// holds).
+        last: Box<SimError>,
+    },
     /// Writing an image failed.
     #[error("cannot write image `{}`: {message}", file.display())]
     Image {
@@ -92,4 +102,19 @@ pub enum SimError {
         /// The encoder's or file system's message.
         message: String,
     },
+}
+
+impl SimError {
+    /// Whether this error rejects one sampled scene rather than the request: the scene could
+    /// not be placed ([`SimError::SceneSampling`]) or the scripted demonstrator cannot solve
+    /// it ([`SimError::IkFailed`], [`SimError::Discontinuous`]). Retry loops draw the next
+    /// scene on these ([`crate::first_solvable_scene`]) and give up on anything else.
+    pub fn is_resample(&self) -> bool {
+        matches!(
+            self,
+            SimError::SceneSampling { .. }
+                | SimError::IkFailed { .. }
+                | SimError::Discontinuous { .. }
+        )
+    }
 }

@@ -59,6 +59,10 @@
 //! * the arm starts at [`HOME_JOINTS`] plus uniform noise of ±[`START_JOINT_NOISE`] = 0.1 rad
 //!   per joint.
 //!
+//! Dataset generation and evaluation keep only scenes the scripted demonstrator solves:
+//! [`first_solvable_scene`] samples attempt after attempt (at most [`MAX_SCENE_ATTEMPTS`] =
+//! 64) and moves on exactly on the errors [`SimError::is_resample`] names.
+//!
 //! # Physics
 //!
 //! [`execute`] rejects (never clamps) malformed trajectories with a [`Failure`] reason, and
@@ -104,6 +108,7 @@ mod kinds;
 mod physics;
 mod robot;
 mod scene;
+mod solvable;
 
 pub use camera::{
     draw_marker, mark_point, pixels_per_metre, project, render, save_png, to_hwc, CameraConfig,
@@ -126,6 +131,7 @@ pub use scene::{
     condition_holds, sample_invalid_scene, sample_scene, Bowl, Scene, SceneSpec, BOWL_FLOOR,
     BOWL_WALL, MAX_BOWLS, MIN_BOWL_GAP, PLACEMENT_X, PLACEMENT_Y,
 };
+pub use solvable::{first_solvable_scene, SolvedScene, MAX_SCENE_ATTEMPTS};
 
 /// Bounding-box edge of a small bowl, metres.
 pub const SMALL_BOWL_EDGE: f64 = 0.125;

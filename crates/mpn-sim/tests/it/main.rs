@@ -6,3 +6,4 @@ mod golden;
 mod hostile;
 mod kinematics;
 mod scenes;
+mod solvable;
