@@ -1,19 +1,21 @@
-//! `execute` against outcomes recorded before it was rebuilt on the steppable world: every
-//! case must give the recorded `Outcome` to the last bit (the `Debug` form of an `f64` is
-//! its shortest round-trip representation, so equal lines mean equal bits).
+//! `execute` and `render` against recordings made before they were rebuilt on the steppable
+//! world: every case must give the recorded `Outcome` to the last bit (the `Debug` form of
+//! an `f64` is its shortest round-trip representation, so equal lines mean equal bits) and
+//! the recorded image digest.
 //!
-//! `MPN_SIM_BLESS=1 cargo test -p mpn-sim --test it golden` rewrites the recording; do that
-//! only for an intended change of the physics and say so in the commit.
+//! `MPN_SIM_BLESS=1 cargo test -p mpn-sim --test it golden` rewrites the recordings; do that
+//! only for an intended change of the physics or the renderer and say so in the commit.
 
 use mpn_sim::{
-    demonstrate, execute, sample_scene, tool_down, Condition, DemoConfig, Outcome, Robot, Scene,
-    SceneSpec,
+    demonstrate, execute, render, sample_scene, tool_down, CameraConfig, Condition, DemoConfig,
+    Outcome, Robot, Scene, SceneSpec,
 };
 use nalgebra::{Isometry3, Translation3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-const RECORDING: &str = "tests/it/golden/execute.txt";
+const OUTCOMES: &str = "tests/it/golden/execute.txt";
+const IMAGES: &str = "tests/it/golden/render.txt";
 
 /// One trajectory to execute.
 pub struct Case {
@@ -179,6 +181,21 @@ pub fn line(name: &str, o: &Outcome) -> String {
     format!("{name}: {o:?}")
 }
 
+/// Compares `got` with the recording at `file` (rewriting it first when blessing).
+fn check_recording(file: &str, got: &[String]) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+    if std::env::var_os("MPN_SIM_BLESS").is_some() {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, got.join("\n") + "\n").unwrap();
+    }
+    let want = std::fs::read_to_string(&path).unwrap();
+    let want: Vec<&str> = want.lines().collect();
+    assert_eq!(got.len(), want.len(), "number of cases in {file}");
+    for (g, w) in got.iter().zip(&want) {
+        assert_eq!(g, w);
+    }
+}
+
 #[test]
 fn execute_reproduces_the_recorded_outcomes() {
     let robot = Robot::ur5().unwrap();
@@ -186,15 +203,35 @@ fn execute_reproduces_the_recorded_outcomes() {
         .iter()
         .map(|c| line(&c.name, &execute(&robot, &c.scene, &c.traj, c.dt)))
         .collect();
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(RECORDING);
-    if std::env::var_os("MPN_SIM_BLESS").is_some() {
-        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-        std::fs::write(&path, got.join("\n") + "\n").unwrap();
+    check_recording(OUTCOMES, &got);
+}
+
+/// FNV-1a, 64 bit.
+fn digest(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+#[test]
+fn render_reproduces_the_recorded_images() {
+    let specs = specs();
+    let wide = CameraConfig {
+        width: 200,
+        height: 150,
+        eye: [0.2, 0.5, 0.9],
+        ..CameraConfig::default()
+    };
+    let mut got = Vec::new();
+    for seed in 0..20u64 {
+        let scene = sample_scene(seed, &specs[seed as usize % specs.len()]).unwrap();
+        for (name, cam) in [
+            ("default", CameraConfig::default()),
+            ("oblique", wide.clone()),
+        ] {
+            let d = digest(render(&scene, &cam).as_raw());
+            got.push(format!("seed {seed} {name}: {d:016x}"));
+        }
     }
-    let want = std::fs::read_to_string(&path).unwrap();
-    let want: Vec<&str> = want.lines().collect();
-    assert_eq!(got.len(), want.len(), "number of cases");
-    for (g, w) in got.iter().zip(&want) {
-        assert_eq!(g, w);
-    }
+    check_recording(IMAGES, &got);
 }
