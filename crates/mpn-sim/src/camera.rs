@@ -4,21 +4,25 @@
 use std::path::Path;
 
 use image::{Rgb, RgbImage};
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d::bounding_volume::{Aabb, BoundingVolume};
 use parry3d::math::{Pose, Vector};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::SharedShape;
 use serde::{Deserialize, Serialize};
 
-use crate::convert::bowl_parts;
-use crate::physics::{TABLE_X, TABLE_Y};
-use crate::{Scene, SimError};
+use crate::convert::{bowl_parts, link_shape, pose};
+use crate::physics::{CUBE_EDGE, TABLE_X, TABLE_Y};
+use crate::{Robot, Scene, SimError};
 
 /// Albedo of the table top (neutral light grey).
 pub const TABLE_RGB: [u8; 3] = [170, 168, 162];
 /// Colour where a ray misses the table.
 pub const BACKGROUND_RGB: [u8; 3] = [40, 40, 44];
+/// Albedo of the cube in [`crate::World::render`] (light wood).
+pub const CUBE_RGB: [u8; 3] = [200, 150, 90];
+/// Albedo of the arm in [`crate::World::render`] (dark grey).
+pub const ARM_RGB: [u8; 3] = [95, 100, 110];
 
 /// Camera placement and image size. The default is the training camera: 128 × 128 px,
 /// 1.2 m above the point (0.45, 0, 0) looking straight down, image up = +x (away from the
@@ -113,40 +117,89 @@ pub fn project(cam: &CameraConfig, p: [f64; 3]) -> Option<(f32, f32)> {
     (u >= 0.0 && u < f.w && v >= 0.0 && v < f.h).then_some((u as f32, v as f32))
 }
 
-struct BowlGeom {
+/// Something the renderer draws: parts of one albedo, tested only when a ray hits their
+/// common bounding box.
+struct Solid {
     aabb: Aabb,
     parts: Vec<(Pose, SharedShape)>,
     albedo: [f64; 3],
 }
 
-/// Renders the scene (table and bowls; the arm and the cube are not drawn) by casting one
-/// ray per pixel against the bowls' parry shapes (each bowl's parts are tested only when
-/// the ray hits the bowl's bounding box) and the table plane, with Lambertian shading
+impl Solid {
+    fn new(parts: Vec<(Pose, SharedShape)>, rgb: [u8; 3]) -> Solid {
+        let mut aabb = Aabb::new_invalid();
+        for (pose, s) in &parts {
+            aabb.merge(&s.compute_aabb(pose));
+        }
+        Solid {
+            aabb,
+            parts,
+            albedo: rgb.map(f64::from),
+        }
+    }
+}
+
+/// The bowls of a scene, one solid each.
+fn solids_of_bowls(scene: &Scene) -> Vec<Solid> {
+    scene
+        .bowls
+        .iter()
+        .map(|b| {
+            let parts = bowl_parts(b).iter().map(|p| p.parry()).collect();
+            Solid::new(parts, b.kind.color.rgb())
+        })
+        .collect()
+}
+
+/// [`render`] plus the arm at `joints` (6 angles and the gripper channel; its collision
+/// shapes) and the cube at `cube`.
+pub(crate) fn render_state(
+    robot: &Robot,
+    scene: &Scene,
+    joints: &[f64; 7],
+    cube: &Isometry3<f64>,
+    cam: &CameraConfig,
+) -> RgbImage {
+    let mut solids = solids_of_bowls(scene);
+    let q: [f64; 6] = std::array::from_fn(|i| joints[i]);
+    for (i, link) in robot.link_poses(&q, joints[6]).iter().enumerate() {
+        let parts: Vec<_> = robot
+            .link_colliders(i)
+            .iter()
+            .map(|(local, shape)| {
+                let (s, fix) = link_shape(shape);
+                (pose(&(link * local * fix)), s)
+            })
+            .collect();
+        if !parts.is_empty() {
+            solids.push(Solid::new(parts, ARM_RGB));
+        }
+    }
+    let h = (CUBE_EDGE / 2.0) as f32;
+    solids.push(Solid::new(
+        vec![(pose(cube), SharedShape::cuboid(h, h, h))],
+        CUBE_RGB,
+    ));
+    render_solids(&solids, cam)
+}
+
+/// Renders the scene (table and bowls; the arm and the cube are not drawn:
+/// [`crate::World::render`] draws them too) by casting one ray per pixel against the bowls'
+/// parry shapes (each bowl's parts are tested only when the ray hits the bowl's bounding
+/// box) and the table plane, with Lambertian shading
 /// `albedo · (ambient + (1 − ambient) · max(0, n·l))`. Deterministic: same scene and
 /// camera, same bytes. A degenerate camera (zero-length view axis, `up` parallel to it,
 /// bad field of view) gives a background-coloured image.
 pub fn render(scene: &Scene, cam: &CameraConfig) -> RgbImage {
+    render_solids(&solids_of_bowls(scene), cam)
+}
+
+/// [`render`] for any solids above the table.
+fn render_solids(solids: &[Solid], cam: &CameraConfig) -> RgbImage {
     let mut img = RgbImage::from_pixel(cam.width, cam.height, Rgb(BACKGROUND_RGB));
     let Some(f) = Frame::new(cam) else {
         return img;
     };
-    let bowls: Vec<BowlGeom> = scene
-        .bowls
-        .iter()
-        .map(|b| {
-            let parts: Vec<(Pose, SharedShape)> = bowl_parts(b).iter().map(|p| p.parry()).collect();
-            let mut aabb = Aabb::new_invalid();
-            for (pose, s) in &parts {
-                aabb.merge(&s.compute_aabb(pose));
-            }
-            let c = b.kind.color.rgb();
-            BowlGeom {
-                aabb,
-                parts,
-                albedo: [c[0] as f64, c[1] as f64, c[2] as f64],
-            }
-        })
-        .collect();
     let light = Vector3::from(cam.light_dir)
         .try_normalize(1e-12)
         .unwrap_or_else(Vector3::z);
@@ -175,7 +228,7 @@ pub fn render(scene: &Scene, cam: &CameraConfig) -> RgbImage {
             let ray = Ray::new(origin, Vector::new(d.x as f32, d.y as f32, d.z as f32));
             let mut best = f32::MAX;
             let mut hit: Option<(usize, Vector)> = None;
-            for (bi, b) in bowls.iter().enumerate() {
+            for (bi, b) in solids.iter().enumerate() {
                 if b.aabb.cast_local_ray(&ray, best, true).is_none() {
                     continue;
                 }
@@ -192,7 +245,7 @@ pub fn render(scene: &Scene, cam: &CameraConfig) -> RgbImage {
                 if n.dot(&d) > 0.0 {
                     n = -n;
                 }
-                shade(&bowls[bi].albedo, n)
+                shade(&solids[bi].albedo, n)
             } else if d.z < 0.0 {
                 let t = -f.eye.z / d.z;
                 let p = f.eye + d * t;

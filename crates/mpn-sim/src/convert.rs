@@ -4,6 +4,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use parry3d::math::{Pose, Rotation, Vector};
 
+use crate::robot::LinkShape;
 use crate::scene::{Bowl, BOWL_FLOOR, BOWL_WALL};
 use crate::{Shape, ROUND_BOWL_SEGMENTS};
 
@@ -14,6 +15,17 @@ pub(crate) fn pose(iso: &Isometry3<f64>) -> Pose {
     Pose::from_parts(
         Vector::new(t.x as f32, t.y as f32, t.z as f32),
         Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+/// parry/rapier pose → nalgebra isometry.
+pub(crate) fn iso(p: &Pose) -> Isometry3<f64> {
+    let (t, q) = (p.translation, p.rotation);
+    Isometry3::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+            q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+        )),
     )
 }
 
@@ -28,6 +40,33 @@ pub(crate) fn y_to_z() -> Isometry3<f64> {
         Translation3::identity(),
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
     )
+}
+
+/// The parry shape of a link primitive and the fix-up to put before it (parry's
+/// cylinders run along local y, URDF's along z).
+pub(crate) fn link_shape(shape: &LinkShape) -> (parry3d::shape::SharedShape, Isometry3<f64>) {
+    use parry3d::shape::SharedShape;
+    match *shape {
+        LinkShape::Box { half_extents: h } => (
+            SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32),
+            Isometry3::identity(),
+        ),
+        LinkShape::Cylinder {
+            radius,
+            half_length,
+        } => (
+            SharedShape::cylinder(half_length as f32, radius as f32),
+            y_to_z(),
+        ),
+        LinkShape::Capsule {
+            radius,
+            half_length,
+        } => (
+            SharedShape::capsule_z(half_length as f32, radius as f32),
+            Isometry3::identity(),
+        ),
+        LinkShape::Sphere { radius } => (SharedShape::ball(radius as f32), Isometry3::identity()),
+    }
 }
 
 /// A primitive of a bowl in the base frame.

@@ -5,7 +5,8 @@ use std::path::PathBuf;
 /// Everything that can go wrong in `mpn-sim`.
 ///
 /// Executing a trajectory never returns this type: a bad trajectory is an episode
-/// that fails (see [`crate::Failure`]), not an error.
+/// that fails (see [`crate::Failure`]), not an error. Stepping a [`crate::World`] with a bad
+/// target is an error.
 #[non_exhaustive]
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
@@ -93,6 +94,14 @@ pub enum SimError {
         /// Why the last attempt was rejected (an error for which [`SimError::is_resample`]
         /// holds).
         last: Box<SimError>,
+    },
+    /// [`crate::World::step`] was called when the episode takes no more steps.
+    #[error("the episode takes no more steps after {steps}: {reason}")]
+    EpisodeOver {
+        /// Steps taken so far.
+        steps: usize,
+        /// Why: the outcome is decided, or the step limit is reached.
+        reason: &'static str,
     },
     /// Writing an image failed.
     #[error("cannot write image `{}`: {message}", file.display())]

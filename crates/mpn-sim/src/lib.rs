@@ -76,10 +76,18 @@
 //! [`REST_DURATION`] = 0.2 s, falls off the table, or [`MAX_SETTLE_TIME`] = 4 s pass. A
 //! scripted episode simulates 0.2–0.8 s after release and takes about 1.5 ms (release build).
 //!
+//! [`World`] is the same episode one control step at a time, for closed-loop policies:
+//! [`World::step`] commands the next joint-position target (7 channels; a bad one is an
+//! error, not a clamp), observations are the joints, the cube pose, the [`Phase`] (holding,
+//! released, ended) and the [`Contacts`] of the released cube, [`World::render`] draws the
+//! current state, and [`World::finish`] judges it. [`execute`] is a loop over `step` and
+//! `finish`.
+//!
 //! # Camera
 //!
-//! [`render`] ray-casts the parry shapes of the bowls (the arm and cube are **not** drawn)
-//! and the table plane, one ray per pixel, Lambertian shading. The default
+//! [`render`] ray-casts the parry shapes of the bowls (the arm and cube are **not** drawn;
+//! [`World::render`] draws them too, at their current poses) and the table plane, one ray
+//! per pixel, Lambertian shading. The default
 //! [`CameraConfig`] is the training camera: **128 × 128 px**, pinhole 1.2 m above
 //! (0.45, 0, 0) looking straight down, 40° field of view, image up = +x, image right = −y.
 //! It frames 0.87 m × 0.87 m of the table (6.8 mm/px): a small bowl spans ~18 px, a large
@@ -109,17 +117,18 @@ mod physics;
 mod robot;
 mod scene;
 mod solvable;
+mod world;
 
 pub use camera::{
     draw_marker, mark_point, pixels_per_metre, project, render, save_png, to_hwc, CameraConfig,
-    Marker, BACKGROUND_RGB, TABLE_RGB,
+    Marker, ARM_RGB, BACKGROUND_RGB, CUBE_RGB, TABLE_RGB,
 };
 pub use demo::{demo_waypoints, demonstrate, grasp_yaw, min_jerk, DemoConfig, Demonstration};
 pub use error::SimError;
 pub use kinds::{BowlKind, Color, Condition, Shape, Size};
 pub use physics::{
-    execute, execute_flat, validate_trajectory, Failure, Outcome, World, CUBE_EDGE, CUBE_MASS,
-    DT_RANGE, FRICTION, GRAVITY, JOINT_LIMIT_SLACK, MAX_SETTLE_TIME, MAX_TRAJECTORY_STEPS,
+    execute, execute_flat, validate_trajectory, Failure, Outcome, CUBE_EDGE, CUBE_MASS, DT_RANGE,
+    FRICTION, GRAVITY, JOINT_LIMIT_SLACK, MAX_SETTLE_TIME, MAX_TRAJECTORY_STEPS,
     MIN_TRAJECTORY_STEPS, PHYSICS_DT, RELEASE_THRESHOLD, RESTITUTION, REST_ANGULAR_SPEED,
     REST_DURATION, REST_LINEAR_SPEED, TABLE_X, TABLE_Y,
 };
@@ -132,6 +141,7 @@ pub use scene::{
     BOWL_WALL, MAX_BOWLS, MIN_BOWL_GAP, PLACEMENT_X, PLACEMENT_Y,
 };
 pub use solvable::{first_solvable_scene, SolvedScene, MAX_SCENE_ATTEMPTS};
+pub use world::{Contacts, Phase, World};
 
 /// Bounding-box edge of a small bowl, metres.
 pub const SMALL_BOWL_EDGE: f64 = 0.125;

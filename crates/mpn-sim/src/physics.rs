@@ -1,15 +1,10 @@
-//! Executing a 7-channel joint trajectory in rapier: the arm follows it kinematically, the
-//! cube is released when the gripper opens, and physics decides where the cube rests.
+//! Executing a 7-channel joint trajectory: the physical constants, the checks a trajectory
+//! must pass, how an episode is judged, and [`execute`], a loop over the steppable
+//! [`World`].
 
-use nalgebra::{Isometry3, Vector3};
-use rapier3d::prelude::{
-    ColliderBuilder, Group, InteractionGroups, InteractionTestMode, PhysicsWorld, RigidBodyBuilder,
-    RigidBodyHandle, SharedShape,
-};
 use serde::{Deserialize, Serialize};
 
-use crate::convert::{arr, bowl_parts, pose, y_to_z};
-use crate::robot::LinkShape;
+use crate::world::World;
 use crate::{Robot, Scene};
 
 /// Physics time step, seconds (240 Hz; 6 steps per trajectory sample at the default dt).
@@ -149,7 +144,9 @@ pub struct Outcome {
     pub failure: Option<Failure>,
 }
 
-fn outcome(
+/// Judges an episode from where the cube ended: the bowl holding it, the target error and,
+/// when nothing else went wrong, success or the miss.
+pub(crate) fn judge(
     scene: &Scene,
     landing: [f64; 3],
     failure: Option<Failure>,
@@ -186,37 +183,58 @@ fn outcome(
     }
 }
 
-/// Checks a trajectory; `Err` is the rejection reason.
-pub fn validate_trajectory(robot: &Robot, traj: &[[f32; 7]], dt: f64) -> Result<(), Failure> {
-    if !(MIN_TRAJECTORY_STEPS..=MAX_TRAJECTORY_STEPS).contains(&traj.len()) {
-        return Err(Failure::WrongLength { len: traj.len() });
-    }
-    if !(dt.is_finite() && dt >= DT_RANGE.0 && dt <= DT_RANGE.1) {
-        return Err(Failure::InvalidDt { dt });
-    }
-    let limits = robot.joint_limits();
-    for (step, row) in traj.iter().enumerate() {
-        for (channel, v) in row.iter().enumerate() {
-            if !v.is_finite() {
-                return Err(Failure::NonFinite { step, channel });
-            }
+/// The outcome of a trajectory rejected for `failure` before anything moved: the cube is
+/// where the TCP is at the (clamped) start configuration.
+pub(crate) fn rejected(robot: &Robot, scene: &Scene, failure: Failure) -> Outcome {
+    let start = robot
+        .fk(&robot.clamp(&scene.start_joints))
+        .translation
+        .vector;
+    judge(scene, [start.x, start.y, start.z], Some(failure), 0.0, None)
+}
+
+/// Whether `dt` is an accepted sample period (finite, within [`DT_RANGE`]).
+pub(crate) fn dt_ok(dt: f64) -> bool {
+    dt.is_finite() && dt >= DT_RANGE.0 && dt <= DT_RANGE.1
+}
+
+/// Checks one sample (`step` is its index, for the reason): every channel finite, every
+/// joint within its limits (with [`JOINT_LIMIT_SLACK`]).
+pub(crate) fn check_sample(robot: &Robot, row: &[f64; 7], step: usize) -> Result<(), Failure> {
+    for (channel, v) in row.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(Failure::NonFinite { step, channel });
         }
-        for (joint, (v, (lo, hi))) in row.iter().zip(limits).enumerate() {
-            let v = *v as f64;
-            if v < lo - JOINT_LIMIT_SLACK || v > hi + JOINT_LIMIT_SLACK {
-                return Err(Failure::JointLimitExceeded {
-                    step,
-                    joint,
-                    value: v,
-                });
-            }
+    }
+    for (joint, (&v, (lo, hi))) in row.iter().zip(robot.joint_limits()).enumerate() {
+        if v < lo - JOINT_LIMIT_SLACK || v > hi + JOINT_LIMIT_SLACK {
+            return Err(Failure::JointLimitExceeded {
+                step,
+                joint,
+                value: v,
+            });
         }
     }
     Ok(())
 }
 
-fn joints_of(row: &[f32; 7]) -> [f64; 6] {
-    std::array::from_fn(|i| row[i] as f64)
+/// A trajectory sample in `f64` (exact: every `f32` is an `f64`).
+pub(crate) fn widen(row: &[f32; 7]) -> [f64; 7] {
+    row.map(f64::from)
+}
+
+/// Checks a trajectory; `Err` is the rejection reason.
+pub fn validate_trajectory(robot: &Robot, traj: &[[f32; 7]], dt: f64) -> Result<(), Failure> {
+    if !(MIN_TRAJECTORY_STEPS..=MAX_TRAJECTORY_STEPS).contains(&traj.len()) {
+        return Err(Failure::WrongLength { len: traj.len() });
+    }
+    if !dt_ok(dt) {
+        return Err(Failure::InvalidDt { dt });
+    }
+    for (step, row) in traj.iter().enumerate() {
+        check_sample(robot, &widen(row), step)?;
+    }
+    Ok(())
 }
 
 /// Executes a trajectory with the default physics settings; never panics.
@@ -232,8 +250,20 @@ fn joints_of(row: &[f32; 7]) -> [f64; 6] {
 /// been at rest for [`REST_DURATION`] (the arm's later motion is not simulated), it falls
 /// off the table, or [`MAX_SETTLE_TIME`] passes. Before release nothing is simulated (the
 /// held cube passes through obstacles).
+///
+/// This is [`World::step`] for every sample (until the outcome is decided) and then
+/// [`World::finish`].
 pub fn execute(robot: &Robot, scene: &Scene, traj: &[[f32; 7]], dt: f64) -> Outcome {
-    World::new(robot, scene).execute(traj, dt)
+    if let Err(f) = validate_trajectory(robot, traj, dt) {
+        return rejected(robot, scene, f);
+    }
+    let mut world = World::build(robot, scene, dt);
+    for row in traj {
+        if world.advance(widen(row)).is_ended() {
+            break;
+        }
+    }
+    world.finish()
 }
 
 /// [`execute`] for a flat row-major buffer of `channels` values per sample; anything but 7
@@ -247,7 +277,7 @@ pub fn execute_flat(
 ) -> Outcome {
     if channels != 7 || data.len() % 7 != 0 {
         let start = robot.fk(&scene.start_joints).translation.vector;
-        return outcome(
+        return judge(
             scene,
             [start.x, start.y, start.z],
             Some(Failure::WrongChannels { channels }),
@@ -260,241 +290,4 @@ pub fn execute_flat(
         .map(|c| std::array::from_fn(|i| c[i]))
         .collect();
     execute(robot, scene, &rows, dt)
-}
-
-/// A scene ready to execute one trajectory (the rapier state is private).
-pub struct World<'a> {
-    robot: &'a Robot,
-    scene: &'a Scene,
-    phys: PhysicsWorld,
-    links: Vec<Option<RigidBodyHandle>>,
-}
-
-const ENV: Group = Group::GROUP_1;
-const ARM: Group = Group::GROUP_2;
-const CUBE: Group = Group::GROUP_3;
-
-fn groups(member: Group, filter: Group) -> InteractionGroups {
-    InteractionGroups::new(member, filter, InteractionTestMode::And)
-}
-
-fn link_shape(shape: &LinkShape) -> (SharedShape, Isometry3<f64>) {
-    match *shape {
-        LinkShape::Box { half_extents: h } => (
-            SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32),
-            Isometry3::identity(),
-        ),
-        LinkShape::Cylinder {
-            radius,
-            half_length,
-        } => (
-            SharedShape::cylinder(half_length as f32, radius as f32),
-            y_to_z(),
-        ),
-        LinkShape::Capsule {
-            radius,
-            half_length,
-        } => (
-            SharedShape::capsule_z(half_length as f32, radius as f32),
-            Isometry3::identity(),
-        ),
-        LinkShape::Sphere { radius } => (SharedShape::ball(radius as f32), Isometry3::identity()),
-    }
-}
-
-impl<'a> World<'a> {
-    /// Builds the table, the bowls and the arm (at the scene's start configuration).
-    pub fn new(robot: &'a Robot, scene: &'a Scene) -> Self {
-        let mut phys = PhysicsWorld::new();
-        phys.gravity = rapier3d::math::Vector::new(0.0, 0.0, -GRAVITY as f32);
-        phys.integration_parameters.dt = PHYSICS_DT as f32;
-        let env = |b: ColliderBuilder| {
-            b.friction(FRICTION as f32)
-                .restitution(RESTITUTION as f32)
-                .collision_groups(groups(ENV, CUBE))
-        };
-        let (tx, ty) = ((TABLE_X.1 - TABLE_X.0) / 2.0, (TABLE_Y.1 - TABLE_Y.0) / 2.0);
-        phys.insert_collider(
-            env(
-                ColliderBuilder::cuboid(tx as f32, ty as f32, 0.05).translation(
-                    rapier3d::math::Vector::new(
-                        ((TABLE_X.0 + TABLE_X.1) / 2.0) as f32,
-                        ((TABLE_Y.0 + TABLE_Y.1) / 2.0) as f32,
-                        -0.05,
-                    ),
-                ),
-            ),
-            None,
-        );
-        for b in &scene.bowls {
-            for part in bowl_parts(b) {
-                let (p, s) = part.parry();
-                phys.insert_collider(env(ColliderBuilder::new(s).position(p)), None);
-            }
-        }
-        let q0 = robot.clamp(&scene.start_joints);
-        let poses = robot.link_poses(&q0, 1.0);
-        let mut links = Vec::with_capacity(poses.len());
-        for (i, lp) in poses.iter().enumerate() {
-            if !robot.link_has_colliders(i) {
-                links.push(None);
-                continue;
-            }
-            let body =
-                phys.insert_body(RigidBodyBuilder::kinematic_position_based().pose(pose(lp)));
-            for (local, shape) in robot.link_colliders(i) {
-                let (s, fix) = link_shape(shape);
-                phys.insert_collider(
-                    ColliderBuilder::new(s)
-                        .position(pose(&(local * fix)))
-                        .friction(FRICTION as f32)
-                        .restitution(RESTITUTION as f32)
-                        .collision_groups(groups(ARM, CUBE)),
-                    Some(body),
-                );
-            }
-            links.push(Some(body));
-        }
-        World {
-            robot,
-            scene,
-            phys,
-            links,
-        }
-    }
-
-    fn move_arm(&mut self, q: &[f64; 6], gripper: f64, teleport: bool) {
-        let poses = self.robot.link_poses(q, gripper);
-        for (h, p) in self.links.iter().zip(poses) {
-            if let Some(h) = h {
-                if let Some(body) = self.phys.bodies.get_mut(*h) {
-                    if teleport {
-                        body.set_position(pose(&p), true);
-                    } else {
-                        body.set_next_kinematic_position(pose(&p));
-                    }
-                }
-            }
-        }
-    }
-
-    /// Executes `traj` (see [`execute`]); never panics.
-    pub fn execute(mut self, traj: &[[f32; 7]], dt: f64) -> Outcome {
-        let robot = self.robot;
-        let scene = self.scene;
-        let start = robot
-            .fk(&robot.clamp(&scene.start_joints))
-            .translation
-            .vector;
-        let start = [start.x, start.y, start.z];
-        if let Err(f) = validate_trajectory(robot, traj, dt) {
-            return outcome(scene, start, Some(f), 0.0, None);
-        }
-        let Some(r) = traj.iter().position(|row| row[6] < RELEASE_THRESHOLD) else {
-            let last = robot
-                .fk(&joints_of(&traj[traj.len() - 1]))
-                .translation
-                .vector;
-            let t_end = (traj.len() - 1) as f64 * dt;
-            return outcome(
-                scene,
-                [last.x, last.y, last.z],
-                Some(Failure::NeverReleased),
-                t_end,
-                None,
-            );
-        };
-        let t_release = r as f64 * dt;
-        // Arm state at time t (seconds from the first sample).
-        let n = traj.len();
-        let at = |t: f64| -> ([f64; 6], f64) {
-            let s = (t / dt).max(0.0);
-            let k = (s.floor() as usize).min(n - 1);
-            let k1 = (k + 1).min(n - 1);
-            let a = (s - k as f64).clamp(0.0, 1.0);
-            let q = std::array::from_fn(|i| traj[k][i] as f64 * (1.0 - a) + traj[k1][i] as f64 * a);
-            let g = traj[k][6] as f64 * (1.0 - a) + traj[k1][6] as f64 * a;
-            (q, g)
-        };
-        // Release pose and TCP velocity (one-sided difference over one sample).
-        let q_r = joints_of(&traj[r]);
-        let x_r = robot.fk(&q_r);
-        let (qa, qb, span) = if r > 0 {
-            (joints_of(&traj[r - 1]), q_r, dt)
-        } else {
-            (q_r, joints_of(&traj[1]), dt)
-        };
-        let (xa, xb) = (robot.fk(&qa), robot.fk(&qb));
-        let lin: Vector3<f64> = (xb.translation.vector - xa.translation.vector) / span;
-        let ang: Vector3<f64> = (xb.rotation * xa.rotation.inverse()).scaled_axis() / span;
-
-        self.move_arm(&q_r, traj[r][6] as f64, true);
-        let h = CUBE_EDGE as f32 / 2.0;
-        let density = (CUBE_MASS / CUBE_EDGE.powi(3)) as f32;
-        let cube = self.phys.insert_body(
-            RigidBodyBuilder::dynamic()
-                .pose(pose(&x_r))
-                .linvel(rapier3d::math::Vector::new(
-                    lin.x as f32,
-                    lin.y as f32,
-                    lin.z as f32,
-                ))
-                .angvel(rapier3d::math::Vector::new(
-                    ang.x as f32,
-                    ang.y as f32,
-                    ang.z as f32,
-                ))
-                .ccd_enabled(true),
-        );
-        self.phys.insert_collider(
-            ColliderBuilder::cuboid(h, h, h)
-                .density(density)
-                .friction(FRICTION as f32)
-                .restitution(RESTITUTION as f32)
-                .collision_groups(groups(CUBE, ENV | ARM)),
-            Some(cube),
-        );
-
-        let mut t = t_release;
-        let mut rest_since: Option<f64> = None;
-        let max_steps = (MAX_SETTLE_TIME / PHYSICS_DT).ceil() as usize;
-        let mut last = arr(self.phys.bodies[cube].translation());
-        for _ in 0..max_steps {
-            t += PHYSICS_DT;
-            let (q, g) = at(t);
-            self.move_arm(&q, g, false);
-            self.phys.step();
-            let body = &self.phys.bodies[cube];
-            let p = arr(body.translation());
-            let v = body.linvel();
-            let w = body.angvel();
-            if !(p.iter().all(|x| x.is_finite()) && v.is_finite() && w.is_finite()) {
-                return outcome(
-                    scene,
-                    last,
-                    Some(Failure::PhysicsDiverged),
-                    t,
-                    Some(t_release),
-                );
-            }
-            last = p;
-            let off_x = p[0] < TABLE_X.0 || p[0] > TABLE_X.1;
-            let off_y = p[1] < TABLE_Y.0 || p[1] > TABLE_Y.1;
-            if p[2] < -0.05 || ((off_x || off_y) && p[2] < 0.0) {
-                return outcome(scene, p, Some(Failure::FellOffTable), t, Some(t_release));
-            }
-            let resting = body.is_sleeping()
-                || ((v.length() as f64) < REST_LINEAR_SPEED
-                    && (w.length() as f64) < REST_ANGULAR_SPEED);
-            if resting {
-                let since = *rest_since.get_or_insert(t);
-                if t - since >= REST_DURATION {
-                    return outcome(scene, p, None, since, Some(t_release));
-                }
-            } else {
-                rest_since = None;
-            }
-        }
-        outcome(scene, last, Some(Failure::DidNotSettle), t, Some(t_release))
-    }
 }

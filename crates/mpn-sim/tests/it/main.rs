@@ -7,3 +7,4 @@ mod hostile;
 mod kinematics;
 mod scenes;
 mod solvable;
+mod world;
