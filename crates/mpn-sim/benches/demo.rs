@@ -1,5 +1,6 @@
 //! Seeded benchmarks of one demonstration: scripted trajectory + render (what dataset
-//! generation needs), the physics success check alone, and everything together.
+//! generation needs), the physics success check alone (whole trajectories, and the same
+//! through the steppable world with contact tracking), and everything together.
 //!
 //! `cargo bench -p mpn-sim --bench demo`
 
@@ -7,7 +8,7 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use mpn_sim::{
-    demonstrate, execute, render, sample_scene, CameraConfig, DemoConfig, Robot, SceneSpec,
+    demonstrate, execute, render, sample_scene, CameraConfig, DemoConfig, Robot, SceneSpec, World,
 };
 
 fn bench(c: &mut Criterion) {
@@ -54,6 +55,19 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             i = (i + 1) % 64;
             black_box(execute(&robot, &scenes[i], &demos[i].joints, demos[i].dt))
+        })
+    });
+    let mut i = 0usize;
+    c.bench_function("physics_world_step", |b| {
+        b.iter(|| {
+            i = (i + 1) % 64;
+            let mut world = World::new(&robot, &scenes[i], demos[i].dt).unwrap();
+            for row in &demos[i].joints {
+                if world.step(&row.map(f64::from)).unwrap().is_ended() {
+                    break;
+                }
+            }
+            black_box(world.finish())
         })
     });
     let mut i = 0usize;

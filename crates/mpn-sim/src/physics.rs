@@ -199,14 +199,18 @@ pub(crate) fn dt_ok(dt: f64) -> bool {
 }
 
 /// Checks one sample (`step` is its index, for the reason): every channel finite, every
-/// joint within its limits (with [`JOINT_LIMIT_SLACK`]).
-pub(crate) fn check_sample(robot: &Robot, row: &[f64; 7], step: usize) -> Result<(), Failure> {
+/// joint within `limits` (with [`JOINT_LIMIT_SLACK`]).
+pub(crate) fn check_sample(
+    limits: &[(f64, f64); 6],
+    row: &[f64; 7],
+    step: usize,
+) -> Result<(), Failure> {
     for (channel, v) in row.iter().enumerate() {
         if !v.is_finite() {
             return Err(Failure::NonFinite { step, channel });
         }
     }
-    for (joint, (&v, (lo, hi))) in row.iter().zip(robot.joint_limits()).enumerate() {
+    for (joint, (&v, &(lo, hi))) in row.iter().zip(limits).enumerate() {
         if v < lo - JOINT_LIMIT_SLACK || v > hi + JOINT_LIMIT_SLACK {
             return Err(Failure::JointLimitExceeded {
                 step,
@@ -231,8 +235,9 @@ pub fn validate_trajectory(robot: &Robot, traj: &[[f32; 7]], dt: f64) -> Result<
     if !dt_ok(dt) {
         return Err(Failure::InvalidDt { dt });
     }
+    let limits = robot.joint_limits();
     for (step, row) in traj.iter().enumerate() {
-        check_sample(robot, &widen(row), step)?;
+        check_sample(&limits, &widen(row), step)?;
     }
     Ok(())
 }
@@ -257,7 +262,7 @@ pub fn execute(robot: &Robot, scene: &Scene, traj: &[[f32; 7]], dt: f64) -> Outc
     if let Err(f) = validate_trajectory(robot, traj, dt) {
         return rejected(robot, scene, f);
     }
-    let mut world = World::build(robot, scene, dt);
+    let mut world = World::build(robot, scene, dt, false);
     for row in traj {
         if world.advance(widen(row)).is_ended() {
             break;

@@ -89,7 +89,8 @@ pub struct World {
     samples: Vec<[f64; 7]>,
     cube: Option<(RigidBodyHandle, ColliderHandle)>,
     state: State,
-    contacts: Contacts,
+    /// `None` when contacts are not tracked.
+    contacts: Option<Contacts>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -165,11 +166,13 @@ impl World {
                 message: format!("{dt} is outside {DT_RANGE:?}"),
             });
         }
-        Ok(World::build(robot, scene, dt))
+        Ok(World::build(robot, scene, dt, true))
     }
 
-    /// [`World::new`] for a `dt` known to be valid.
-    pub(crate) fn build(robot: &Robot, scene: &Scene, dt: f64) -> World {
+    /// [`World::new`] for a `dt` known to be valid; [`crate::execute`] never looks at the
+    /// contacts and leaves `track_contacts` off, which spares it a graph walk per physics
+    /// step.
+    pub(crate) fn build(robot: &Robot, scene: &Scene, dt: f64, track_contacts: bool) -> World {
         let mut phys = PhysicsWorld::new();
         phys.gravity = rapier3d::math::Vector::new(0.0, 0.0, -GRAVITY as f32);
         phys.integration_parameters.dt = PHYSICS_DT as f32;
@@ -212,7 +215,7 @@ impl World {
             samples: Vec::new(),
             cube: None,
             state: State::Holding,
-            contacts: Contacts::default(),
+            contacts: track_contacts.then(Contacts::default),
         }
     }
 
@@ -240,11 +243,10 @@ impl World {
                 target.len()
             ),
         })?;
-        check_sample(&self.robot, &row, self.samples.len()).map_err(|f| {
-            SimError::InvalidArgument {
-                what: "target",
-                message: f.to_string(),
-            }
+        let limits = self.robot.joint_limits();
+        check_sample(&limits, &row, self.samples.len()).map_err(|f| SimError::InvalidArgument {
+            what: "target",
+            message: f.to_string(),
         })?;
         Ok(self.advance(row))
     }
@@ -374,29 +376,32 @@ impl World {
     }
 
     fn note_contacts(&mut self, cube: ColliderHandle) {
+        let Some(c) = &mut self.contacts else {
+            return;
+        };
         for pair in self.phys.narrow_phase.contact_pairs_with(cube) {
-            // Contact points include speculative ones (up to rapier's prediction distance,
-            // and possibly recycled from an earlier step); a push is a real touch.
-            if pair.total_impulse_magnitude() <= 0.0 {
-                continue;
-            }
             let other = if pair.collider1 == cube {
                 pair.collider2
             } else {
                 pair.collider1
             };
-            match self
-                .owners
-                .get(other.into_raw_parts().0 as usize)
-                .copied()
-                .flatten()
-            {
-                Some(Owner::Table) => self.contacts.table = true,
-                Some(Owner::Arm) => self.contacts.arm = true,
-                Some(Owner::Bowl(i)) if !self.contacts.bowls.contains(&i) => {
-                    self.contacts.bowls.push(i)
-                }
-                _ => {}
+            let owner = self.owners.get(other.into_raw_parts().0 as usize);
+            let new = match owner.copied().flatten() {
+                Some(Owner::Table) => !c.table,
+                Some(Owner::Arm) => !c.arm,
+                Some(Owner::Bowl(i)) => !c.bowls.contains(&i),
+                None => false,
+            };
+            // Contact points include speculative ones (up to rapier's prediction distance,
+            // and possibly recycled from an earlier step); a push is a real touch.
+            if !new || !pair.has_any_active_contact() || pair.total_impulse_magnitude() <= 0.0 {
+                continue;
+            }
+            match owner.copied().flatten() {
+                Some(Owner::Table) => c.table = true,
+                Some(Owner::Arm) => c.arm = true,
+                Some(Owner::Bowl(i)) => c.bowls.push(i),
+                None => {}
             }
         }
     }
@@ -502,7 +507,12 @@ impl World {
 
     /// What the released cube has touched so far.
     pub fn contacts(&self) -> &Contacts {
-        &self.contacts
+        const NONE: &Contacts = &Contacts {
+            table: false,
+            bowls: Vec::new(),
+            arm: false,
+        };
+        self.contacts.as_ref().unwrap_or(NONE)
     }
 
     /// Camera image of the current state: the table and bowls as [`crate::render`] draws
