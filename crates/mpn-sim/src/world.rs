@@ -78,6 +78,24 @@ pub struct Contacts {
 ///   held fails with [`Failure::NeverReleased`] (or [`Failure::WrongLength`] with fewer than
 ///   [`MIN_TRAJECTORY_STEPS`] steps). Stepping a trajectory and finishing gives exactly what
 ///   [`crate::execute`] gives for it.
+///
+/// # Example
+///
+/// ```
+/// use mpn_sim::*;
+/// let robot = Robot::ur5()?;
+/// let scene = sample_scene(3, &SceneSpec::default())?;
+/// let demo = demonstrate(&robot, &scene, &DemoConfig::default())?;
+/// let mut world = World::new(&robot, &scene, demo.dt)?;
+/// for row in &demo.joints {
+///     if world.step(&row.map(f64::from))?.is_ended() {
+///         break;
+///     }
+/// }
+/// assert!(world.contacts().bowls.contains(&scene.target));
+/// assert_eq!(world.finish(), execute(&robot, &scene, &demo.joints, demo.dt));
+/// # Ok::<(), SimError>(())
+/// ```
 pub struct World {
     robot: Robot,
     scene: Scene,
@@ -89,8 +107,8 @@ pub struct World {
     samples: Vec<[f64; 7]>,
     cube: Option<(RigidBodyHandle, ColliderHandle)>,
     state: State,
-    /// `None` when contacts are not tracked.
-    contacts: Option<Contacts>,
+    contacts: Contacts,
+    track_contacts: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -215,7 +233,8 @@ impl World {
             samples: Vec::new(),
             cube: None,
             state: State::Holding,
-            contacts: track_contacts.then(Contacts::default),
+            contacts: Contacts::default(),
+            track_contacts,
         }
     }
 
@@ -376,32 +395,38 @@ impl World {
     }
 
     fn note_contacts(&mut self, cube: ColliderHandle) {
-        let Some(c) = &mut self.contacts else {
+        if !self.track_contacts {
             return;
-        };
+        }
+        let c = &mut self.contacts;
         for pair in self.phys.narrow_phase.contact_pairs_with(cube) {
             let other = if pair.collider1 == cube {
                 pair.collider2
             } else {
                 pair.collider1
             };
-            let owner = self.owners.get(other.into_raw_parts().0 as usize);
-            let new = match owner.copied().flatten() {
-                Some(Owner::Table) => !c.table,
-                Some(Owner::Arm) => !c.arm,
-                Some(Owner::Bowl(i)) => !c.bowls.contains(&i),
-                None => false,
+            let Some(owner) = self
+                .owners
+                .get(other.into_raw_parts().0 as usize)
+                .copied()
+                .flatten()
+            else {
+                continue;
+            };
+            let seen = match owner {
+                Owner::Table => c.table,
+                Owner::Arm => c.arm,
+                Owner::Bowl(i) => c.bowls.contains(&i),
             };
             // Contact points include speculative ones (up to rapier's prediction distance,
             // and possibly recycled from an earlier step); a push is a real touch.
-            if !new || !pair.has_any_active_contact() || pair.total_impulse_magnitude() <= 0.0 {
+            if seen || !pair.has_any_active_contact() || pair.total_impulse_magnitude() <= 0.0 {
                 continue;
             }
-            match owner.copied().flatten() {
-                Some(Owner::Table) => c.table = true,
-                Some(Owner::Arm) => c.arm = true,
-                Some(Owner::Bowl(i)) => c.bowls.push(i),
-                None => {}
+            match owner {
+                Owner::Table => c.table = true,
+                Owner::Arm => c.arm = true,
+                Owner::Bowl(i) => c.bowls.push(i),
             }
         }
     }
@@ -507,12 +532,7 @@ impl World {
 
     /// What the released cube has touched so far.
     pub fn contacts(&self) -> &Contacts {
-        const NONE: &Contacts = &Contacts {
-            table: false,
-            bowls: Vec::new(),
-            arm: false,
-        };
-        self.contacts.as_ref().unwrap_or(NONE)
+        &self.contacts
     }
 
     /// Camera image of the current state: the table and bowls as [`crate::render`] draws

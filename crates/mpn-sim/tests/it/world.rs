@@ -46,6 +46,12 @@ fn stepping_and_finishing_gives_the_outcome_of_execute() {
 }
 
 #[test]
+fn a_world_can_move_to_another_thread() {
+    fn send<T: Send>() {}
+    send::<World>();
+}
+
+#[test]
 fn bad_targets_are_errors_that_change_nothing() {
     let (robot, scene, traj) = scripted(4);
     assert!(matches!(
