@@ -4,8 +4,8 @@
 use std::cell::RefCell;
 
 use mpn_sim::{
-    demonstrate, first_solvable_scene, sample_invalid_scene, sample_scene, DemoConfig, Robot,
-    SceneSpec, SimError, MAX_SCENE_ATTEMPTS,
+    demonstrate, first_solvable_scene, sample_invalid_scene, sample_scene, DemoConfig,
+    Demonstration, Robot, Scene, SceneSpec, SimError, SolvedScene, MAX_SCENE_ATTEMPTS,
 };
 
 /// An approach waypoint so high that the demonstrator rejects scenes 0–2 (a wrist flip)
@@ -185,4 +185,110 @@ fn only_scene_errors_resample() {
         message: String::new(),
     };
     assert!(!no.is_resample());
+}
+
+/// Which errors the replaced loops in mpn-train resampled on.
+#[derive(Clone, Copy)]
+enum OldRule {
+    /// `generate_episode`: scene sampling errors from the sampler, IK and discontinuity
+    /// errors from the demonstrator.
+    PerStage,
+    /// `scenario` and `uncertainty_scenario`: any of the three from either.
+    Union,
+}
+
+/// The loop as mpn-train wrote it (before `first_solvable_scene`): `Ok` is what it kept
+/// plus the attempt index, `Err` the aborting error or, on exhaustion, the last rejection.
+#[allow(clippy::type_complexity)]
+fn old_loop<T>(
+    rule: OldRule,
+    robot: &Robot,
+    demo: &DemoConfig,
+    seed: impl Fn(u32) -> u64,
+    mut sample: impl FnMut(u64) -> Result<(Scene, T), SimError>,
+) -> Result<(Scene, T, Demonstration, u32), (bool, String)> {
+    let from_sampler = |e: &SimError| match rule {
+        OldRule::PerStage => matches!(e, SimError::SceneSampling { .. }),
+        OldRule::Union => e.is_resample(),
+    };
+    let from_demo = |e: &SimError| match rule {
+        OldRule::PerStage => {
+            matches!(
+                e,
+                SimError::IkFailed { .. } | SimError::Discontinuous { .. }
+            )
+        }
+        OldRule::Union => e.is_resample(),
+    };
+    let mut last = None;
+    for attempt in 0..64 {
+        let (scene, extra) = match sample(seed(attempt)) {
+            Ok(x) => x,
+            Err(e) if from_sampler(&e) => {
+                last = Some(e);
+                continue;
+            }
+            Err(e) => return Err((false, e.to_string())),
+        };
+        match demonstrate(robot, &scene, demo) {
+            Ok(d) => return Ok((scene, extra, d, attempt)),
+            Err(e) if from_demo(&e) => last = Some(e),
+            Err(e) => return Err((false, e.to_string())),
+        }
+    }
+    Err((true, last.map(|e| e.to_string()).unwrap_or_default()))
+}
+
+fn same<T: PartialEq + std::fmt::Debug>(
+    new: Result<SolvedScene<T>, SimError>,
+    old: Result<(Scene, T, Demonstration, u32), (bool, String)>,
+) -> u32 {
+    match (new, old) {
+        (Ok(n), Ok((scene, extra, demo, attempt))) => {
+            assert_eq!(
+                (n.scene, n.extra, n.demo, n.resampled),
+                (scene, extra, demo, attempt)
+            );
+            attempt
+        }
+        (Err(SimError::NoSolvableScene { attempts, last }), Err((true, old_last))) => {
+            assert_eq!((attempts, last.to_string()), (64, old_last));
+            64
+        }
+        (Err(e), Err((false, old))) => {
+            assert_eq!(e.to_string(), old);
+            0
+        }
+        (new, old) => panic!("{new:?} vs {old:?}"),
+    }
+}
+
+/// The one loop reproduces the three it replaces: same scene, extra value, demonstration
+/// and attempt count, and on exhaustion the same last error (so the callers' messages are
+/// byte-identical), with configurations that reject few, many and all attempts.
+#[test]
+fn reproduces_the_three_loops_it_replaces() {
+    let robot = Robot::ur5().unwrap();
+    let spec = SceneSpec::default();
+    let (mut resampled, mut exhausted) = (0, 0);
+    for approach_height in [0.2, 0.47, 0.5] {
+        let cfg = DemoConfig {
+            approach_height,
+            ..DemoConfig::default()
+        };
+        for index in 0..6u64 {
+            let seed = |k: u32| index * 1_000 + k as u64 * 7;
+            let plain = |s| Ok((sample_scene(s, &spec)?, ()));
+            for rule in [OldRule::PerStage, OldRule::Union] {
+                let new = first_solvable_scene(&robot, &cfg, seed, plain);
+                let n = same(new, old_loop(rule, &robot, &cfg, seed, plain));
+                resampled += n;
+                exhausted += usize::from(n == 64);
+            }
+            let invalid = |s| sample_invalid_scene(s, &spec);
+            let new = first_solvable_scene(&robot, &cfg, seed, invalid);
+            same(new, old_loop(OldRule::Union, &robot, &cfg, seed, invalid));
+        }
+    }
+    assert!(resampled > 64 && exhausted > 0, "{resampled} {exhausted}");
 }
