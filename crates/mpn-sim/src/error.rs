@@ -5,7 +5,8 @@ use std::path::PathBuf;
 /// Everything that can go wrong in `mpn-sim`.
 ///
 /// Executing a trajectory never returns this type: a bad trajectory is an episode
-/// that fails (see [`crate::Failure`]), not an error.
+/// that fails (see [`crate::Failure`]), not an error. Stepping a [`crate::World`] with a bad
+/// target is an error.
 #[non_exhaustive]
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
@@ -84,6 +85,24 @@ pub enum SimError {
         /// The size of the jump, radians.
         jump_rad: f64,
     },
+    /// No attempt of [`crate::first_solvable_scene`] gave a scene that could be sampled and
+    /// demonstrated.
+    #[error("no solvable scene in {attempts} attempts (last error: {last})")]
+    NoSolvableScene {
+        /// How many scenes were tried ([`crate::MAX_SCENE_ATTEMPTS`]).
+        attempts: u32,
+        /// Why the last attempt was rejected (an error for which [`SimError::is_resample`]
+        /// holds).
+        last: Box<SimError>,
+    },
+    /// [`crate::World::step`] was called when the episode takes no more steps.
+    #[error("the episode takes no more steps after {steps}: {reason}")]
+    EpisodeOver {
+        /// Steps taken so far.
+        steps: usize,
+        /// Why: the outcome is decided, or the step limit is reached.
+        reason: &'static str,
+    },
     /// Writing an image failed.
     #[error("cannot write image `{}`: {message}", file.display())]
     Image {
@@ -92,4 +111,19 @@ pub enum SimError {
         /// The encoder's or file system's message.
         message: String,
     },
+}
+
+impl SimError {
+    /// Whether this error rejects one sampled scene rather than the request: the scene could
+    /// not be placed ([`SimError::SceneSampling`]) or the scripted demonstrator cannot solve
+    /// it ([`SimError::IkFailed`], [`SimError::Discontinuous`]). Retry loops draw the next
+    /// scene on these ([`crate::first_solvable_scene`]) and give up on anything else.
+    pub fn is_resample(&self) -> bool {
+        matches!(
+            self,
+            SimError::SceneSampling { .. }
+                | SimError::IkFailed { .. }
+                | SimError::Discontinuous { .. }
+        )
+    }
 }

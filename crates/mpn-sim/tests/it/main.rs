@@ -2,6 +2,9 @@
 
 mod camera;
 mod demo;
+mod golden;
 mod hostile;
 mod kinematics;
 mod scenes;
+mod solvable;
+mod world;
