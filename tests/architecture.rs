@@ -172,8 +172,8 @@ fn crate_paths(text: &str) -> BTreeSet<String> {
                 out.insert(name);
             }
             // `use crate::{a::X, b::Y}`: every module named in the group.
-            if rest.starts_with('{') {
-                let group: String = rest[1..].chars().take_while(|c| *c != '}').collect();
+            if let Some(inner) = rest.strip_prefix('{') {
+                let group: String = inner.chars().take_while(|c| *c != '}').collect();
                 for item in group.split(',') {
                     let m: String = item
                         .trim()

@@ -3,7 +3,8 @@
 //! episode index.
 
 use mpn_sim::{
-    demonstrate, render, sample_scene, Condition, Demonstration, Robot, Scene, SimError,
+    first_solvable_scene, render, sample_scene, Condition, Demonstration, Robot, Scene, SimError,
+    SolvedScene,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -11,9 +12,6 @@ use rand_chacha::ChaCha8Rng;
 use crate::instruct::{describe, Instruction, Split};
 use crate::seeds::{scene_seed, stream_seed, STREAM_CONDITION, STREAM_HELD_OUT, STREAM_SENTENCE};
 use crate::{DataError, DataSplit, DatasetConfig, Result};
-
-/// Most scene samples tried for one episode before generation fails.
-pub const MAX_ATTEMPTS: u32 = 64;
 
 /// One generated episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -41,10 +39,10 @@ pub struct Episode {
 /// Generates episode `index` of the dataset `cfg` (deterministic in `cfg` and `index`).
 ///
 /// The condition is drawn uniformly from {none, colour, size, shape}; the scene is sampled
-/// with [`crate::seeds::scene_seed`]`(cfg.seed, index, k)` for attempts `k = 0, 1, …` until the
-/// scripted demonstration succeeds (scene sampling and IK failures move on to the next
-/// attempt; at most [`MAX_ATTEMPTS`]); the image is rendered with `cfg.camera`; the
-/// command names the target as [`describe`] does.
+/// with [`crate::seeds::scene_seed`]`(cfg.seed, index, k)` for attempts `k = 0, 1, …` until
+/// the scripted demonstration succeeds (scene sampling and IK failures move on to the next
+/// attempt; at most [`mpn_sim::MAX_SCENE_ATTEMPTS`], see [`first_solvable_scene`]); the
+/// image is rendered with `cfg.camera`; the command names the target as [`describe`] does.
 pub fn generate_episode(cfg: &DatasetConfig, robot: &Robot, index: usize) -> Result<Episode> {
     let base = stream_seed(cfg.seed, index as u64);
     let mut rng = ChaCha8Rng::seed_from_u64(base);
@@ -56,62 +54,58 @@ pub fn generate_episode(cfg: &DatasetConfig, robot: &Robot, index: usize) -> Res
         Some(Condition::Shape),
     ][rng.random_range(0..4usize)];
     let spec = cfg.scene_spec(condition);
-    let mut last_error: Option<SimError> = None;
-    for attempt in 0..MAX_ATTEMPTS {
-        let seed = scene_seed(cfg.seed, index as u64, attempt);
-        let scene = match sample_scene(seed, &spec) {
-            Ok(s) => s,
-            Err(e @ SimError::SceneSampling { .. }) => {
-                last_error = Some(e);
-                continue;
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let demo = match demonstrate(robot, &scene, &cfg.demo) {
-            Ok(d) => d,
-            Err(e @ (SimError::IkFailed { .. } | SimError::Discontinuous { .. })) => {
-                last_error = Some(e);
-                continue;
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let image = render(&scene, &cfg.camera).into_raw();
-        let kinds = scene.kinds();
-        let mut rng = ChaCha8Rng::seed_from_u64(base);
-        rng.set_stream(STREAM_SENTENCE);
-        let instruction = describe(&kinds, scene.target, condition, Split::Train, &mut rng)?;
-        let split = cfg.split_of(index);
-        let held_out = match split {
-            DataSplit::Train => None,
-            DataSplit::Validation => {
-                let mut rng = ChaCha8Rng::seed_from_u64(base);
-                rng.set_stream(STREAM_HELD_OUT);
-                Some(describe(
-                    &kinds,
-                    scene.target,
-                    condition,
-                    Split::HeldOut,
-                    &mut rng,
-                )?)
-            }
-        };
-        return Ok(Episode {
-            index,
-            split,
-            condition,
-            scene,
-            demo,
-            image,
-            instruction,
-            held_out,
-            resampled: attempt,
-        });
-    }
-    Err(DataError::InvalidArgument {
-        what: "config",
-        message: format!(
-            "episode {index}: no demonstrable scene in {MAX_ATTEMPTS} attempts (last error: {})",
-            last_error.map(|e| e.to_string()).unwrap_or_default()
-        ),
+    let solved = first_solvable_scene(
+        robot,
+        &cfg.demo,
+        |attempt| scene_seed(cfg.seed, index as u64, attempt),
+        |seed| Ok((sample_scene(seed, &spec)?, ())),
+    );
+    let SolvedScene {
+        scene,
+        demo,
+        resampled,
+        ..
+    } = match solved {
+        Ok(s) => s,
+        Err(SimError::NoSolvableScene { attempts, last }) => {
+            return Err(DataError::InvalidArgument {
+                what: "config",
+                message: format!(
+                    "episode {index}: no demonstrable scene in {attempts} attempts (last error: {last})"
+                ),
+            })
+        }
+        Err(e) => return Err(e.into()),
+    };
+    let image = render(&scene, &cfg.camera).into_raw();
+    let kinds = scene.kinds();
+    let mut rng = ChaCha8Rng::seed_from_u64(base);
+    rng.set_stream(STREAM_SENTENCE);
+    let instruction = describe(&kinds, scene.target, condition, Split::Train, &mut rng)?;
+    let split = cfg.split_of(index);
+    let held_out = match split {
+        DataSplit::Train => None,
+        DataSplit::Validation => {
+            let mut rng = ChaCha8Rng::seed_from_u64(base);
+            rng.set_stream(STREAM_HELD_OUT);
+            Some(describe(
+                &kinds,
+                scene.target,
+                condition,
+                Split::HeldOut,
+                &mut rng,
+            )?)
+        }
+    };
+    Ok(Episode {
+        index,
+        split,
+        condition,
+        scene,
+        demo,
+        image,
+        instruction,
+        held_out,
+        resampled,
     })
 }

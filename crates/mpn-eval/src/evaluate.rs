@@ -57,7 +57,7 @@ use crate::stats::{auroc, goal_spread};
 use crate::{EvalError, Result};
 
 /// Version of the evaluation protocol (conditions, seeding, metrics); recorded in reports.
-pub const EVAL_VERSION: u32 = 1;
+pub const EVAL_VERSION: u32 = 2;
 
 /// Default number of uncertainty scenes: `min(episodes, DEFAULT_UNCERTAINTY_SCENES)`.
 pub const DEFAULT_UNCERTAINTY_SCENES: usize = 200;

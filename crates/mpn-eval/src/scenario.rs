@@ -2,7 +2,7 @@
 //! training and validation scene.
 
 use mpn_sim::{
-    demonstrate, sample_invalid_scene, sample_scene, BowlKind, Condition, DemoConfig,
+    first_solvable_scene, sample_invalid_scene, sample_scene, BowlKind, Condition, DemoConfig,
     Demonstration, Robot, Scene, SceneSpec, SimError,
 };
 use rand::SeedableRng;
@@ -19,7 +19,7 @@ use crate::{EvalError, Result};
 
 /// Most scene samples tried for one evaluation scenario (placement failures and scenes the
 /// scripted demonstrator cannot solve are resampled, as in training data generation).
-pub const MAX_SCENARIO_ATTEMPTS: u32 = 64;
+pub const MAX_SCENARIO_ATTEMPTS: u32 = mpn_sim::MAX_SCENE_ATTEMPTS;
 
 /// An evaluation condition: how scenes are sampled and how the target is named.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -163,21 +163,17 @@ fn check_index(index: u64) -> Result<()> {
     Ok(())
 }
 
-/// Whether a scene error means "try the next sample" rather than "give up".
-fn resample(e: &SimError) -> bool {
-    matches!(
-        e,
-        SimError::SceneSampling { .. } | SimError::IkFailed { .. } | SimError::Discontinuous { .. }
-    )
-}
-
-fn exhausted(what: &str, index: u64, last: Option<SimError>) -> EvalError {
-    EvalError::InvalidArgument {
-        what: "scenario",
-        message: format!(
-            "{what} scenario {index}: no solvable scene in {MAX_SCENARIO_ATTEMPTS} attempts (last error: {})",
-            last.map(|e| e.to_string()).unwrap_or_default()
-        ),
+/// The error of a scenario that found no solvable scene (or of a scene error that is not
+/// a reason to resample), with the scenario named.
+fn exhausted(what: &str, index: u64, e: SimError) -> EvalError {
+    match e {
+        SimError::NoSolvableScene { attempts, last } => EvalError::InvalidArgument {
+            what: "scenario",
+            message: format!(
+                "{what} scenario {index}: no solvable scene in {attempts} attempts (last error: {last})"
+            ),
+        },
+        other => other.into(),
     }
 }
 
@@ -199,44 +195,31 @@ pub fn scenario(
 ) -> Result<Scenario> {
     check_index(index)?;
     let spec = condition.scene_spec();
-    let mut last = None;
-    for attempt in 0..MAX_SCENARIO_ATTEMPTS {
-        let s = scenario_seed(seed, condition.tag(), index, attempt);
-        let scene = match sample_scene(s, &spec) {
-            Ok(scene) => scene,
-            Err(e) if resample(&e) => {
-                last = Some(e);
-                continue;
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let d = match demonstrate(robot, &scene, demo) {
-            Ok(d) => d,
-            Err(e) if resample(&e) => {
-                last = Some(e);
-                continue;
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
-        rng.set_stream(STREAM_COMMAND);
-        let instruction = describe(
-            &scene.kinds(),
-            scene.target,
-            condition.feature(),
-            condition.split(),
-            &mut rng,
-        )?;
-        return Ok(Scenario {
-            condition,
-            index,
-            scene,
-            instruction,
-            demo: d,
-            resampled: attempt,
-        });
-    }
-    Err(exhausted(condition.name(), index, last))
+    let solved = first_solvable_scene(
+        robot,
+        demo,
+        |attempt| scenario_seed(seed, condition.tag(), index, attempt),
+        |s| Ok((sample_scene(s, &spec)?, ())),
+    )
+    .map_err(|e| exhausted(condition.name(), index, e))?;
+    let scene = solved.scene;
+    let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
+    rng.set_stream(STREAM_COMMAND);
+    let instruction = describe(
+        &scene.kinds(),
+        scene.target,
+        condition.feature(),
+        condition.split(),
+        &mut rng,
+    )?;
+    Ok(Scenario {
+        condition,
+        index,
+        scene,
+        instruction,
+        demo: solved.demo,
+        resampled: solved.resampled,
+    })
 }
 
 /// A scene with a valid command and an invalid one (naming a kind absent from the scene).
@@ -269,40 +252,27 @@ pub fn uncertainty_scenario(
 ) -> Result<UncertaintyScenario> {
     check_index(index)?;
     let spec = SceneSpec::default();
-    let mut last = None;
-    for attempt in 0..MAX_SCENARIO_ATTEMPTS {
-        let s = scenario_seed(seed, TAG_UNCERTAINTY, index, attempt);
-        let (scene, absent) = match sample_invalid_scene(s, &spec) {
-            Ok(x) => x,
-            Err(e) if resample(&e) => {
-                last = Some(e);
-                continue;
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let d = match demonstrate(robot, &scene, demo) {
-            Ok(d) => d,
-            Err(e) if resample(&e) => {
-                last = Some(e);
-                continue;
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let kinds = scene.kinds();
-        let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
-        rng.set_stream(STREAM_COMMAND);
-        let valid = describe(&kinds, scene.target, None, Split::Train, &mut rng)?;
-        let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
-        rng.set_stream(STREAM_INVALID);
-        let invalid = describe_absent(&kinds, absent, Split::Train, &mut rng)?;
-        return Ok(UncertaintyScenario {
-            index,
-            scene,
-            absent,
-            valid,
-            invalid,
-            demo: d,
-        });
-    }
-    Err(exhausted("uncertainty", index, last))
+    let solved = first_solvable_scene(
+        robot,
+        demo,
+        |attempt| scenario_seed(seed, TAG_UNCERTAINTY, index, attempt),
+        |s| sample_invalid_scene(s, &spec),
+    )
+    .map_err(|e| exhausted("uncertainty", index, e))?;
+    let (scene, absent) = (solved.scene, solved.extra);
+    let kinds = scene.kinds();
+    let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
+    rng.set_stream(STREAM_COMMAND);
+    let valid = describe(&kinds, scene.target, None, Split::Train, &mut rng)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
+    rng.set_stream(STREAM_INVALID);
+    let invalid = describe_absent(&kinds, absent, Split::Train, &mut rng)?;
+    Ok(UncertaintyScenario {
+        index,
+        scene,
+        absent,
+        valid,
+        invalid,
+        demo: solved.demo,
+    })
 }

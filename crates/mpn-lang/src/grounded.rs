@@ -122,7 +122,10 @@ impl GroundedLexicon {
             let cells: Vec<&str> = line.split('\t').collect();
             if !header_seen {
                 if cells != COLUMNS {
-                    return Err(bad(n, format!("expected the header {COLUMNS:?}, found {cells:?}")));
+                    return Err(bad(
+                        n,
+                        format!("expected the header {COLUMNS:?}, found {cells:?}"),
+                    ));
                 }
                 if !format_seen {
                     return Err(bad(n, format!("not a grounded lexicon of {FORMAT}")));
@@ -138,7 +141,10 @@ impl GroundedLexicon {
             }
             let word = cells[0];
             if word.is_empty() || !word.bytes().all(|b| b.is_ascii_lowercase()) {
-                return Err(bad(n, format!("word `{word}` is not lowercase ASCII letters")));
+                return Err(bad(
+                    n,
+                    format!("word `{word}` is not lowercase ASCII letters"),
+                ));
             }
             let num = |col: usize| -> Result<Option<f32>> {
                 let c = cells[col];
@@ -149,7 +155,12 @@ impl GroundedLexicon {
                     .ok()
                     .filter(|v| v.is_finite())
                     .map(Some)
-                    .ok_or_else(|| bad(n, format!("`{}` of `{word}` is not a number: `{c}`", COLUMNS[col])))
+                    .ok_or_else(|| {
+                        bad(
+                            n,
+                            format!("`{}` of `{word}` is not a number: `{c}`", COLUMNS[col]),
+                        )
+                    })
             };
             let lab = match (num(1)?, num(2)?, num(3)?) {
                 (Some(l), Some(a), Some(b)) => Some([l, a, b]),
@@ -160,13 +171,23 @@ impl GroundedLexicon {
                 "" => None,
                 "+1" | "1" => Some(1.0),
                 "-1" => Some(-1.0),
-                other => return Err(bad(n, format!("size of `{word}` must be +1 or -1, not `{other}`"))),
+                other => {
+                    return Err(bad(
+                        n,
+                        format!("size of `{word}` must be +1 or -1, not `{other}`"),
+                    ))
+                }
             };
             let shape = match cells[5] {
                 "" => None,
                 "round" => Some(ShapeClass::Round),
                 "square" => Some(ShapeClass::Square),
-                other => return Err(bad(n, format!("shape of `{word}` must be round or square, not `{other}`"))),
+                other => {
+                    return Err(bad(
+                        n,
+                        format!("shape of `{word}` must be round or square, not `{other}`"),
+                    ))
+                }
             };
             let degree = match cells[6] {
                 "" => None,
@@ -306,7 +327,8 @@ pub fn ground(glove: &Glove, lexicon: &GroundedLexicon, grounding: &Grounding) -
 mod tests {
     use super::*;
 
-    const TSV: &str = "# x format 1\nword\tcolor_L\tcolor_a\tcolor_b\tsize\tshape\tdegree\tbase\tsources\n\
+    const TSV: &str =
+        "# x format 1\nword\tcolor_L\tcolor_a\tcolor_b\tsize\tshape\tdegree\tbase\tsources\n\
         big\t\t\t\t+1\t\tpositive\tbig\twordnet\n\
         navy\t20\t10\t-40\t\t\t\tnavy\txkcd\n";
 

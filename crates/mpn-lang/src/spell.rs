@@ -43,7 +43,10 @@ impl Corrector {
         let mut c = Corrector::default();
         for (rank, w) in vocabulary.into_iter().enumerate() {
             if c.known.insert(w.clone()) && is_word(&w) {
-                c.by_len.entry(w.chars().count()).or_default().push((rank, w));
+                c.by_len
+                    .entry(w.chars().count())
+                    .or_default()
+                    .push((rank, w));
             }
         }
         c.preferred = preferred.into_iter().collect();
@@ -94,7 +97,9 @@ mod tests {
     use super::*;
 
     fn corrector() -> Corrector {
-        let vocab = ["the", "pink", "pin", "blue", "blow", "bile", "square", "sapphire", "red"];
+        let vocab = [
+            "the", "pink", "pin", "blue", "blow", "bile", "square", "sapphire", "red",
+        ];
         Corrector::new(
             vocab.iter().map(|s| s.to_string()),
             ["pink", "blue", "square", "sapphire", "red"].map(String::from),

@@ -12,7 +12,7 @@ use parry3d::shape::SharedShape;
 use serde::{Deserialize, Serialize};
 
 use crate::convert::{bowl_parts, link_shape, pose};
-use crate::physics::{CUBE_EDGE, TABLE_X, TABLE_Y};
+use crate::outcome::{CUBE_EDGE, TABLE_X, TABLE_Y};
 use crate::{Robot, Scene, SimError};
 
 /// Albedo of the table top (neutral light grey).

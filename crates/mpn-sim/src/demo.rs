@@ -3,7 +3,7 @@
 use nalgebra::{Isometry3, Translation3};
 use serde::{Deserialize, Serialize};
 
-use crate::physics::DT_RANGE;
+use crate::outcome::DT_RANGE;
 use crate::robot::tool_down;
 use crate::{Robot, Scene, SimError};
 
@@ -157,13 +157,13 @@ pub fn demonstrate(
     scene: &Scene,
     cfg: &DemoConfig,
 ) -> Result<Demonstration, SimError> {
-    if cfg.steps < 10 || cfg.steps > crate::physics::MAX_TRAJECTORY_STEPS {
+    if cfg.steps < 10 || cfg.steps > crate::outcome::MAX_TRAJECTORY_STEPS {
         return Err(SimError::InvalidArgument {
             what: "cfg.steps",
             message: format!(
                 "{} is outside 10..={}",
                 cfg.steps,
-                crate::physics::MAX_TRAJECTORY_STEPS
+                crate::outcome::MAX_TRAJECTORY_STEPS
             ),
         });
     }

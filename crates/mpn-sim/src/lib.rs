@@ -113,6 +113,7 @@ mod convert;
 mod demo;
 mod error;
 mod kinds;
+mod outcome;
 mod physics;
 mod robot;
 mod scene;
@@ -126,12 +127,12 @@ pub use camera::{
 pub use demo::{demo_waypoints, demonstrate, grasp_yaw, min_jerk, DemoConfig, Demonstration};
 pub use error::SimError;
 pub use kinds::{BowlKind, Color, Condition, Shape, Size};
-pub use physics::{
-    execute, execute_flat, validate_trajectory, Failure, Outcome, CUBE_EDGE, CUBE_MASS, DT_RANGE,
-    FRICTION, GRAVITY, JOINT_LIMIT_SLACK, MAX_SETTLE_TIME, MAX_TRAJECTORY_STEPS,
-    MIN_TRAJECTORY_STEPS, PHYSICS_DT, RELEASE_THRESHOLD, RESTITUTION, REST_ANGULAR_SPEED,
-    REST_DURATION, REST_LINEAR_SPEED, TABLE_X, TABLE_Y,
+pub use outcome::{
+    Failure, Outcome, CUBE_EDGE, CUBE_MASS, DT_RANGE, FRICTION, GRAVITY, JOINT_LIMIT_SLACK,
+    MAX_SETTLE_TIME, MAX_TRAJECTORY_STEPS, MIN_TRAJECTORY_STEPS, PHYSICS_DT, RELEASE_THRESHOLD,
+    RESTITUTION, REST_ANGULAR_SPEED, REST_DURATION, REST_LINEAR_SPEED, TABLE_X, TABLE_Y,
 };
+pub use physics::{execute, execute_flat, validate_trajectory};
 pub use robot::{
     tool_down, ArmJoint, LinkShape, PlacedCollider, Robot, HOME_JOINTS, IK_ORIENTATION_TOLERANCE,
     IK_POSITION_TOLERANCE, TCP_LINK, UR5_URDF,

@@ -10,7 +10,7 @@ use rapier3d::prelude::{
 
 use crate::camera::render_state;
 use crate::convert::{arr, bowl_parts, iso, link_shape, pose};
-use crate::physics::{check_sample, dt_ok, judge, rejected};
+use crate::outcome::{check_sample, dt_ok, judge, rejected};
 use crate::{
     CameraConfig, Failure, Outcome, Robot, Scene, SimError, CUBE_EDGE, CUBE_MASS, DT_RANGE,
     FRICTION, GRAVITY, MAX_SETTLE_TIME, MAX_TRAJECTORY_STEPS, MIN_TRAJECTORY_STEPS, PHYSICS_DT,

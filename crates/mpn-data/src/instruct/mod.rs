@@ -380,7 +380,6 @@ pub fn held_out_words() -> BTreeSet<String> {
         .collect()
 }
 
-
 /// How the target phrase places its adjectives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Form {
