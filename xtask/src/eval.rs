@@ -16,6 +16,8 @@ const AFTER_HELP: &str = "\
 Conditions (500 fresh scenes each by default; seeds never meet the training data's):
   color, size, shape  only that feature tells the target apart; the command names only it
   heldout_words       held-out synonyms/templates, minimal naming, 3-5 bowls
+  typos               minimal naming with one feature word misspelled (one random edit that
+                      is not itself a word), 3-5 bowls
   six_bowls           six bowls (training scenes hold 3-5), minimal naming
 
 Uncertainty: min(episodes, 200) scenes, each with a valid command and one naming an absent
@@ -53,7 +55,7 @@ pub struct Args {
     pub uncertainty_scenes: Option<usize>,
     /// Conditions to run, comma-separated.
     #[arg(long, value_delimiter = ',', value_parser = parse_condition,
-          default_value = "color,size,shape,heldout_words,six_bowls")]
+          default_value = "color,size,shape,heldout_words,typos,six_bowls")]
     pub conditions: Vec<EvalCondition>,
     /// Write the JSON report here (default <report>/eval.json).
     #[arg(long)]

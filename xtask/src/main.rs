@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod calibrate;
 mod device;
 mod eval;
 mod gen_data;
@@ -41,6 +42,8 @@ enum Cmd {
     Train(train::Args),
     /// Evaluate a checkpoint in physics on fresh scenes, per condition, with intervals.
     Eval(eval::Args),
+    /// Measure a checkpoint's goal-spread threshold for calling a command uncertain.
+    Calibrate(calibrate::Args),
     /// Print the scene a seed makes.
     Scene(scene::Args),
     /// Execute one typed command in a seeded scene.
@@ -109,8 +112,14 @@ fn run() -> anyhow::Result<()> {
         Cmd::GenData(args) => gen_data::run(args),
         Cmd::Train(args) => train::run(args),
         Cmd::Eval(args) => eval::run(args),
+        Cmd::Calibrate(args) => calibrate::run(args),
         Cmd::Scene(args) => scene::run(args),
-        Cmd::Run(args) => run::run(args),
+        Cmd::Run(args) => {
+            if !run::run(args)? {
+                std::process::exit(run::EXIT_REFUSED.into());
+            }
+            Ok(())
+        }
         Cmd::Pipeline(args) => pipeline::run(args),
         Cmd::Bench(args) => bench::run(args),
     }

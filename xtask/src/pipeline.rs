@@ -215,7 +215,10 @@ mod tests {
             ]),
         )
         .unwrap();
-        assert_eq!((e.episodes, e.mc_samples, e.conditions.len()), (20, 5, 5));
+        assert_eq!(
+            (e.episodes, e.mc_samples, e.conditions.len()),
+            (20, 5, mpn_eval::EvalCondition::ALL.len())
+        );
         assert!(parse::<eval::Args>("eval", &v(&["--conditions", "colour"])).is_err());
     }
 }

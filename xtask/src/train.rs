@@ -57,6 +57,10 @@ pub struct Args {
     /// Tensor device of the model: cpu, or cuda (needs a build with `--features cuda`).
     #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
     pub device: DeviceArg,
+    /// Calibration scenes for the finished checkpoints' goal-spread threshold (0: skip;
+    /// see `cargo xtask calibrate`).
+    #[arg(long, default_value_t = 200)]
+    pub calibration_scenes: usize,
 }
 
 /// Loads the run config for `args` (preset file or --config, plus overrides).
@@ -125,6 +129,14 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
         cfg.model.dmp.steps
     );
     let embeddings = loaded.embeddings.clone();
+    let dim = embeddings.dims().get(1).copied().unwrap_or(0);
+    anyhow::ensure!(
+        dim == cfg.model.language.embedding_dim,
+        "language.vectors = {:?} gives {dim}-d word vectors but model.language.embedding_dim = {} \
+         (GloVe 50d: 50, grounded: 62)",
+        cfg.language.vectors,
+        cfg.model.language.embedding_dim
+    );
     eprintln!(
         "training on {} ({} train / {} validation episodes) → {}",
         data.display(),
@@ -149,6 +161,20 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
         &device,
     )?;
     bar.finish();
+    if args.calibration_scenes > 0 {
+        let seed = crate::calibrate::dataset_seed(&data);
+        for dir in [out.join("best"), out.clone()] {
+            if dir.join("model.safetensors").is_file() {
+                crate::calibrate::calibrate_dir(
+                    &dir,
+                    args.calibration_scenes,
+                    30,
+                    seed,
+                    args.device,
+                )?;
+            }
+        }
+    }
     println!("{}", serde_json::to_string(&summary)?);
     if let Some(why) = &summary.stopped_early {
         eprintln!("stopped early: {why}");

@@ -51,15 +51,31 @@ pub fn set_threads(threads: Option<usize>) -> Result<()> {
     Ok(())
 }
 
+/// Prints `line` to stdout; a closed pipe (`… | head`) ends the process quietly with
+/// status 0 instead of a panic, as command-line tools do.
+pub fn print_line(line: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("cannot write to stdout: {e}");
+        std::process::exit(1);
+    }
+}
+
 /// A terminal progress bar counting `unit`s (or nothing with `quiet`) that asks the job
-/// to stop once SIGTERM or SIGINT arrived.
-pub struct Bar(ProgressBar, Arc<AtomicBool>);
+/// to stop once SIGTERM or SIGINT arrived. Its lines (`println`) go to stderr even when
+/// stderr is not a terminal (a Slurm log), where the bar itself is not drawn; `quiet`
+/// silences them too.
+pub struct Bar(ProgressBar, Arc<AtomicBool>, bool);
 
 impl Bar {
     /// A bar for `unit`s (e.g. "episodes", "steps"); hidden when `quiet`.
     pub fn new(quiet: bool, unit: &str) -> Bar {
         if quiet {
-            return Bar(ProgressBar::hidden(), stop_flag());
+            return Bar(ProgressBar::hidden(), stop_flag(), true);
         }
         let template = format!(
             "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {unit} {{rate}} eta {{eta}} {{msg}}"
@@ -72,7 +88,7 @@ impl Bar {
             .progress_chars("=> ");
         let bar = ProgressBar::new(0);
         bar.set_style(style);
-        Bar(bar, stop_flag())
+        Bar(bar, stop_flag(), false)
     }
 
     /// Removes the bar from the terminal.
@@ -108,7 +124,14 @@ impl Progress for Bar {
         self.0.set_message(msg);
     }
     fn println(&self, line: &str) {
-        self.0.println(line);
+        if self.2 {
+            return;
+        }
+        if self.0.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            self.0.println(line);
+        }
     }
     fn stop_requested(&self) -> bool {
         self.1.load(Ordering::Relaxed)

@@ -31,8 +31,15 @@ pub const STREAM_INVALID: u64 = 2;
 /// from every stream the dataset and the evaluation draw from a scene seed.
 pub const STREAM_TRAIN_INVALID: u64 = 7;
 
+/// [`eval_seed`] tag of the six-bowl scenes (tags 0–3 are [`crate::condition_code`]s: the
+/// held-out-words and the three feature conditions).
+pub const TAG_SIX_BOWLS: u8 = 4;
 /// [`eval_seed`] tag of the uncertainty scenes (valid vs invalid commands).
 pub const TAG_UNCERTAINTY: u8 = 5;
+/// [`eval_seed`] tag of the misspelled-command scenes.
+pub const TAG_TYPOS: u8 = 6;
+/// [`eval_seed`] tag of the scenes that calibrate a policy's goal-spread threshold.
+pub const TAG_CALIBRATION: u8 = 7;
 /// Bit position of the attempt number in the index passed to [`eval_seed`] by
 /// [`scenario_seed`].
 const ATTEMPT_SHIFT: u32 = 40;

@@ -1,13 +1,13 @@
 //! One typed command in one scene: sentence checks, which bowls the words name, and the
 //! execution behind `cargo xtask run`.
 
-use mpn_sim::{execute, render, BowlKind, CameraConfig, Color, Outcome, Robot, Scene, Shape, Size};
+use mpn_sim::{execute, render, CameraConfig, Color, Outcome, Robot, Scene, Shape, Size};
 use serde::{Deserialize, Serialize};
 
-use mpn_data::instruct::{color_words, shape_words, size_words, NOUNS};
-
 use crate::evaluate::{check_image_size, policy_error};
+use crate::policy::WordCorrection;
 use crate::policy::{Observation, Policy};
+use crate::reading::{parse_target, unknown_feature_words, NamedTarget, UnknownFeatureWord};
 use crate::records::failure_name;
 use crate::stats::goal_spread;
 use crate::{EvalError, Result};
@@ -68,77 +68,6 @@ pub fn normalize_sentence(s: &str) -> Result<String> {
         )));
     }
     Ok(words.join(" "))
-}
-
-/// The bowl features and container nouns a command's words name (from the instruction
-/// generator's lexicons, training and held-out words alike).
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct NamedTarget {
-    /// Sizes named.
-    pub sizes: Vec<Size>,
-    /// Shapes named.
-    pub shapes: Vec<Shape>,
-    /// Colours named.
-    pub colors: Vec<Color>,
-    /// Container nouns used (`bowl`, `basin`, …).
-    pub nouns: Vec<String>,
-}
-
-impl NamedTarget {
-    /// Whether the words name any bowl at all (a feature or a container noun).
-    pub fn names_bowl(&self) -> bool {
-        !(self.sizes.is_empty()
-            && self.shapes.is_empty()
-            && self.colors.is_empty()
-            && self.nouns.is_empty())
-    }
-
-    /// Whether `kind` fits every named feature (a feature with several named values fits
-    /// any of them).
-    pub fn fits(&self, kind: BowlKind) -> bool {
-        (self.sizes.is_empty() || self.sizes.contains(&kind.size))
-            && (self.shapes.is_empty() || self.shapes.contains(&kind.shape))
-            && (self.colors.is_empty() || self.colors.contains(&kind.color))
-    }
-
-    /// Indices of the bowls of `scene` that fit.
-    pub fn matching(&self, scene: &Scene) -> Vec<usize> {
-        (0..scene.bowls.len())
-            .filter(|&i| self.fits(scene.bowls[i].kind))
-            .collect()
-    }
-}
-
-fn push_unique<T: PartialEq>(v: &mut Vec<T>, x: T) {
-    if !v.contains(&x) {
-        v.push(x);
-    }
-}
-
-/// What the words of a normalized sentence name.
-pub fn parse_target(sentence: &str) -> NamedTarget {
-    let mut t = NamedTarget::default();
-    for w in sentence.split_whitespace() {
-        for s in Size::ALL {
-            if size_words(s).words().any(|x| x == w) {
-                push_unique(&mut t.sizes, s);
-            }
-        }
-        for s in Shape::ALL {
-            if shape_words(s).words().any(|x| x == w) {
-                push_unique(&mut t.shapes, s);
-            }
-        }
-        for c in Color::ALL {
-            if color_words(c).words().any(|x| x == w) {
-                push_unique(&mut t.colors, c);
-            }
-        }
-        if NOUNS.words().any(|x| x == w) {
-            push_unique(&mut t.nouns, w.to_string());
-        }
-    }
-    t
 }
 
 /// One bowl, as `xtask scene` and `xtask run` print it.
@@ -236,10 +165,25 @@ pub struct CommandOutcome {
     pub mc_samples: usize,
     /// Words outside the policy's vocabulary.
     pub unknown_words: Vec<String>,
+    /// Typos the policy corrected before reading the command (`pinkk` → `pink`).
+    pub corrected_words: Vec<WordCorrection>,
+    /// Words past the policy's sentence length, which it did not read.
+    pub dropped_words: Vec<String>,
+    /// Unknown words where a bowl feature would be, with near known feature words.
+    pub unknown_feature_words: Vec<UnknownFeatureWord>,
+    /// The policy's calibrated goal-spread threshold (e.g. the 95th percentile over valid
+    /// commands), if it has one.
+    pub spread_threshold: Option<f64>,
+    /// `goal_std > spread_threshold`: the policy is unsure what was meant (`null` without a
+    /// threshold or without MC passes).
+    pub uncertain: Option<bool>,
+    /// The command was not executed because it was uncertain and the caller asked to
+    /// refuse uncertain commands.
+    pub refused: bool,
     /// The bowls.
     pub bowls: Vec<BowlInfo>,
-    /// The executed trajectory (not serialized).
-    #[serde(skip)]
+    /// The trajectory the policy gave: one row per sample, 6 joint angles (rad) and the
+    /// gripper (executed unless `refused`).
     pub trajectory: Vec<[f32; 7]>,
     /// Its sample period, seconds.
     pub dt: f64,
@@ -266,6 +210,34 @@ pub fn run_command<P: Policy + ?Sized>(
     sentence: &str,
     mc_samples: usize,
 ) -> Result<CommandOutcome> {
+    let opts = CommandOptions {
+        mc_samples,
+        refuse_uncertain: false,
+    };
+    run_command_with(policy, robot, scene, camera, sentence, &opts)
+}
+
+/// How [`run_command_with`] runs a command.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CommandOptions {
+    /// Stochastic passes for the goal spread (0: none).
+    pub mc_samples: usize,
+    /// Do not execute a command whose spread exceeds the policy's calibrated threshold
+    /// ([`CommandOutcome::refused`]).
+    pub refuse_uncertain: bool,
+}
+
+/// [`run_command`] with [`CommandOptions`]. The words are read after the policy's typo
+/// corrections (so `pinkk` counts as `pink` in `matching_bowls`).
+pub fn run_command_with<P: Policy + ?Sized>(
+    policy: &P,
+    robot: &Robot,
+    scene: &Scene,
+    camera: &CameraConfig,
+    sentence: &str,
+    opts: &CommandOptions,
+) -> Result<CommandOutcome> {
+    let mc_samples = opts.mc_samples;
     let sentence = normalize_sentence(sentence)?;
     let named = parse_target(&sentence);
     if !named.names_bowl() {
@@ -294,36 +266,65 @@ pub fn run_command<P: Policy + ?Sized>(
     } else {
         None
     };
-    let outcome = execute(robot, scene, &action.trajectory, action.dt);
+    let spread_threshold = policy.spread_threshold();
+    let uncertain = goal_std.zip(spread_threshold).map(|(s, t)| s > t);
+    let refused = opts.refuse_uncertain && uncertain == Some(true);
+    // What the policy read: the corrected words, minus what it dropped.
+    let read: String = sentence
+        .split(' ')
+        .map(|w| {
+            action
+                .corrected_words
+                .iter()
+                .find(|c| c.from == w)
+                .map_or(w, |c| c.to.as_str())
+        })
+        .collect::<Vec<_>>()
+        .join(" ");
+    let named = if action.corrected_words.is_empty() {
+        named
+    } else {
+        parse_target(&read)
+    };
+    let unknown_feature_words = unknown_feature_words(&read, &action.unknown_words);
+    let outcome = if refused {
+        None
+    } else {
+        Some(execute(robot, scene, &action.trajectory, action.dt))
+    };
     let matching_bowls = named.matching(scene);
     let intended = (matching_bowls.len() == 1).then(|| matching_bowls[0]);
     let landing_xy = outcome
-        .landing
-        .iter()
-        .all(|v| v.is_finite())
-        .then_some([outcome.landing[0], outcome.landing[1]]);
+        .as_ref()
+        .filter(|o| o.landing.iter().all(|v| v.is_finite()))
+        .map(|o| [o.landing[0], o.landing[1]]);
+    let landed_in = outcome.as_ref().and_then(|o| o.landed_in);
+    let failure = outcome.as_ref().and_then(|o| o.failure.as_ref());
     Ok(CommandOutcome {
         seed: scene.seed,
         sentence,
         named,
         intended,
-        landed_in: outcome.landed_in,
+        landed_in,
         landing_xy,
-        success: intended.map(|i| outcome.landed_in == Some(i)),
-        failure: outcome
-            .failure
-            .as_ref()
-            .map(|f| failure_name(f).to_string()),
-        failure_detail: outcome.failure.as_ref().map(|f| f.to_string()),
+        success: intended.filter(|_| !refused).map(|i| landed_in == Some(i)),
+        failure: failure.map(|f| failure_name(f).to_string()),
+        failure_detail: failure.map(|f| f.to_string()),
         matching_bowls,
         goal: action.goal,
         goal_std,
         mc_samples,
         unknown_words: action.unknown_words,
+        corrected_words: action.corrected_words,
+        dropped_words: action.dropped_words,
+        unknown_feature_words,
+        spread_threshold,
+        uncertain,
+        refused,
         bowls: bowl_infos(scene),
         trajectory: action.trajectory,
         dt: action.dt,
-        outcome: Some(outcome),
+        outcome,
     })
 }
 
@@ -344,17 +345,5 @@ mod tests {
         assert!(normalize_sentence(&"bowl ".repeat(10_000)).is_err());
         assert!(normalize_sentence(&"w ".repeat(65)).is_err());
         assert_eq!(normalize_sentence("🥣 red bowl").unwrap(), "🥣 red bowl");
-    }
-
-    #[test]
-    fn parsing() {
-        let t = parse_target("drop the brick into the scarlet vessel");
-        assert_eq!(t.colors, vec![Color::Red]);
-        assert_eq!(t.nouns, vec!["vessel".to_string()]);
-        assert!(t.names_bowl());
-        assert!(!parse_target("hello there").names_bowl());
-        let t = parse_target("the big round or square bowl");
-        assert_eq!(t.sizes, vec![Size::Large]);
-        assert_eq!(t.shapes.len(), 2);
     }
 }

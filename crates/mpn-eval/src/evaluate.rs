@@ -51,7 +51,7 @@ use crate::records::{
     summarize_condition, ConditionMap, EpisodeRecord, EvalReport, Timing, UncertaintyReport,
 };
 use crate::scenario::{
-    scenario, uncertainty_scenario, EvalCondition, Scenario, UncertaintyScenario,
+    scenario, uncertainty_scenario_in, EvalCondition, Scenario, UncertaintyScenario,
 };
 use crate::stats::{auroc, goal_spread};
 use crate::{EvalError, Result};
@@ -85,6 +85,9 @@ pub struct EvalOptions {
     pub batch_size: usize,
     /// The scripted demonstrator used to reject unsolvable scenes (the data's demo config).
     pub demo: DemoConfig,
+    /// Seed domain of the uncertainty scenes ([`mpn_data::seeds::TAG_UNCERTAINTY`] for
+    /// evaluation, [`mpn_data::seeds::TAG_CALIBRATION`] for calibrating a threshold).
+    pub uncertainty_tag: u8,
     /// Keep the per-episode records in the report (needed by [`write_report`]'s histograms
     /// and scene panels).
     pub keep_episodes: bool,
@@ -104,6 +107,7 @@ impl Default for EvalOptions {
             conditions: EvalCondition::ALL.to_vec(),
             batch_size: 64,
             demo: DemoConfig::default(),
+            uncertainty_tag: mpn_data::seeds::TAG_UNCERTAINTY,
             keep_episodes: true,
         }
     }
@@ -289,7 +293,13 @@ fn run_uncertainty<P: Policy + ?Sized>(
         let batch: Vec<(UncertaintyScenario, Vec<u8>)> = (start..end)
             .into_par_iter()
             .map(|i| {
-                let s = uncertainty_scenario(opts.seed, i as u64, &opts.demo, robot)?;
+                let s = uncertainty_scenario_in(
+                    opts.uncertainty_tag,
+                    opts.seed,
+                    i as u64,
+                    &opts.demo,
+                    robot,
+                )?;
                 let image = render(&s.scene, &opts.camera).into_raw();
                 Ok((s, image))
             })

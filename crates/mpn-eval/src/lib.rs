@@ -16,13 +16,14 @@ mod evaluate;
 pub mod figures;
 pub mod plot;
 mod policy;
+mod reading;
 mod records;
 mod report;
 mod scenario;
 pub mod stats;
 
 pub use command::{
-    normalize_sentence, parse_target, run_command, BowlInfo, CommandOutcome, NamedTarget,
+    normalize_sentence, run_command, run_command_with, BowlInfo, CommandOptions, CommandOutcome,
     SceneInfo, MAX_SENTENCE_WORDS,
 };
 pub use error::{EvalError, Result};
@@ -33,14 +34,18 @@ pub use evaluate::{
 pub use figures::{
     annotated_scene, rollout_gif, scene_figure, trajectory_figure, SceneMarks, GIF_FRAMES,
 };
-pub use policy::{Action, Observation, Policy};
+pub use policy::{Action, Observation, Policy, WordCorrection};
+pub use reading::{
+    near_feature_words, nearest_bowl_colors, parse_target, unknown_feature_words, NamedTarget,
+    ReadingSource, UnknownFeatureWord, WordReading, AMBIGUOUS_COLOR_RATIO,
+};
 pub use records::{
     failure_name, landed, summarize_condition, ConditionMap, ConditionReport, EpisodeRecord,
     EvalReport, Timing, UncertaintyReport,
 };
 pub use report::{write_report, ReportFiles};
 pub use scenario::{
-    scenario, uncertainty_scenario, EvalCondition, Scenario, UncertaintyScenario,
-    MAX_SCENARIO_ATTEMPTS,
+    scenario, uncertainty_scenario, uncertainty_scenario_in, EvalCondition, Scenario,
+    UncertaintyScenario, MAX_SCENARIO_ATTEMPTS,
 };
 pub use stats::goal_spread;

@@ -17,8 +17,17 @@ pub struct Observation<'a> {
     pub start_joints: [f64; 6],
 }
 
+/// An unknown word the policy read as a vocabulary word (typo tolerance).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct WordCorrection {
+    /// The word as typed.
+    pub from: String,
+    /// What the policy read.
+    pub to: String,
+}
+
 /// A policy's answer for one observation.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Default)]
 pub struct Action {
     /// Joint trajectory: T rows of 6 joints + gripper, in joint units.
     pub trajectory: Vec<[f32; 7]>,
@@ -28,6 +37,10 @@ pub struct Action {
     pub goal: [f32; 7],
     /// Words of the sentence that are not in the vocabulary (reported, not fatal).
     pub unknown_words: Vec<String>,
+    /// Unknown words the policy read as vocabulary words (typos it corrected).
+    pub corrected_words: Vec<WordCorrection>,
+    /// Words past the policy's sentence length, which it did not read.
+    pub dropped_words: Vec<String>,
 }
 
 /// Maps observations to trajectories, batched.
@@ -42,4 +55,11 @@ pub trait Policy: Sync {
     /// `result[i][k]` is pass `k` for observation `i`. Policies without stochasticity
     /// return the same goal `passes` times.
     fn sample_goals(&self, obs: &[Observation<'_>], passes: usize) -> Result<Vec<Vec<[f32; 7]>>>;
+
+    /// A calibrated threshold on the goal spread ([`crate::goal_spread`] of
+    /// [`Policy::sample_goals`]) above which the policy is unsure what a command means
+    /// (e.g. the 95th percentile over valid commands); `None` when it has none.
+    fn spread_threshold(&self) -> Option<f64> {
+        None
+    }
 }

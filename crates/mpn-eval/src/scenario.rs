@@ -10,9 +10,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use mpn_data::condition_code;
-use mpn_data::instruct::{describe, describe_absent, Instruction, Split};
+use mpn_data::instruct::{describe, describe_absent, describe_with_typo, Instruction, Split};
 use mpn_data::seeds::{
-    scenario_seed, MAX_SCENARIO_INDEX, STREAM_COMMAND, STREAM_INVALID, TAG_UNCERTAINTY,
+    scenario_seed, MAX_SCENARIO_INDEX, STREAM_COMMAND, STREAM_INVALID, TAG_SIX_BOWLS, TAG_TYPOS,
+    TAG_UNCERTAINTY,
 };
 
 use crate::{EvalError, Result};
@@ -38,6 +39,11 @@ pub enum EvalCondition {
     /// with at least one held-out word or template in every command.
     #[serde(rename = "heldout_words")]
     HeldOutWords,
+    /// Unconditioned 3–5-bowl scenes, the target named by a minimal identifying feature set
+    /// in training vocabulary, with one feature word misspelled by one random character
+    /// edit that is not itself a word ([`mpn_data::instruct::describe_with_typo`]).
+    #[serde(rename = "typos")]
+    Typos,
     /// Unconditioned scenes with six bowls (one more than any training scene), minimal
     /// naming, training vocabulary.
     #[serde(rename = "six_bowls")]
@@ -46,11 +52,12 @@ pub enum EvalCondition {
 
 impl EvalCondition {
     /// Every condition, in report order.
-    pub const ALL: [EvalCondition; 5] = [
+    pub const ALL: [EvalCondition; 6] = [
         EvalCondition::Color,
         EvalCondition::Size,
         EvalCondition::Shape,
         EvalCondition::HeldOutWords,
+        EvalCondition::Typos,
         EvalCondition::SixBowls,
     ];
 
@@ -61,13 +68,14 @@ impl EvalCondition {
         EvalCondition::Shape,
     ];
 
-    /// The JSON key: `color`, `size`, `shape`, `heldout_words`, `six_bowls`.
+    /// The JSON key: `color`, `size`, `shape`, `heldout_words`, `typos`, `six_bowls`.
     pub fn name(self) -> &'static str {
         match self {
             EvalCondition::Color => "color",
             EvalCondition::Size => "size",
             EvalCondition::Shape => "shape",
             EvalCondition::HeldOutWords => "heldout_words",
+            EvalCondition::Typos => "typos",
             EvalCondition::SixBowls => "six_bowls",
         }
     }
@@ -83,7 +91,7 @@ impl EvalCondition {
             EvalCondition::Color => Some(Condition::Color),
             EvalCondition::Size => Some(Condition::Size),
             EvalCondition::Shape => Some(Condition::Shape),
-            EvalCondition::HeldOutWords | EvalCondition::SixBowls => None,
+            EvalCondition::HeldOutWords | EvalCondition::Typos | EvalCondition::SixBowls => None,
         }
     }
 
@@ -107,10 +115,12 @@ impl EvalCondition {
     }
 
     /// The `eval_seed` tag: [`condition_code`] of the feature for the feature conditions
-    /// (1 colour, 2 size, 3 shape), 0 for held-out words, 4 for six bowls.
+    /// (1 colour, 2 size, 3 shape), 0 for held-out words, 4 for six bowls, 6 for typos
+    /// (5 is the uncertainty scenes').
     pub fn tag(self) -> u8 {
         match self {
-            EvalCondition::SixBowls => 4,
+            EvalCondition::SixBowls => TAG_SIX_BOWLS,
+            EvalCondition::Typos => TAG_TYPOS,
             _ => condition_code(self.feature()),
         }
     }
@@ -205,13 +215,16 @@ pub fn scenario(
     let scene = solved.scene;
     let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
     rng.set_stream(STREAM_COMMAND);
-    let instruction = describe(
-        &scene.kinds(),
-        scene.target,
-        condition.feature(),
-        condition.split(),
-        &mut rng,
-    )?;
+    let instruction = match condition {
+        EvalCondition::Typos => describe_with_typo(&scene.kinds(), scene.target, &mut rng)?.0,
+        _ => describe(
+            &scene.kinds(),
+            scene.target,
+            condition.feature(),
+            condition.split(),
+            &mut rng,
+        )?,
+    };
     Ok(Scenario {
         condition,
         index,
@@ -250,12 +263,25 @@ pub fn uncertainty_scenario(
     demo: &DemoConfig,
     robot: &Robot,
 ) -> Result<UncertaintyScenario> {
+    uncertainty_scenario_in(TAG_UNCERTAINTY, seed, index, demo, robot)
+}
+
+/// [`uncertainty_scenario`] in the seed domain `tag` (e.g.
+/// [`mpn_data::seeds::TAG_CALIBRATION`]: scenes that calibrate a policy's spread threshold
+/// and never meet an evaluation's uncertainty scenes).
+pub fn uncertainty_scenario_in(
+    tag: u8,
+    seed: u64,
+    index: u64,
+    demo: &DemoConfig,
+    robot: &Robot,
+) -> Result<UncertaintyScenario> {
     check_index(index)?;
     let spec = SceneSpec::default();
     let solved = first_solvable_scene(
         robot,
         demo,
-        |attempt| scenario_seed(seed, TAG_UNCERTAINTY, index, attempt),
+        |attempt| scenario_seed(seed, tag, index, attempt),
         |s| sample_invalid_scene(s, &spec),
     )
     .map_err(|e| exhausted("uncertainty", index, e))?;

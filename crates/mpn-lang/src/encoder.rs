@@ -64,12 +64,12 @@ pub struct NgramCnnConfig {
 }
 
 impl NgramCnnConfig {
-    /// `tiny.toml`: `l_s` 15, GloVe 50-d, widths 1–4 with 16 filters each, `e_s` 16, tanh,
-    /// no dropout.
+    /// `tiny.toml`: `l_s` 32, 62-d vectors (GloVe 50-d + 12 grounded features), widths 1–4
+    /// with 16 filters each, `e_s` 16, tanh, no dropout.
     pub fn tiny() -> Self {
         Self {
-            sentence_len: 15,
-            embedding_dim: 50,
+            sentence_len: 32,
+            embedding_dim: 62,
             widths: vec![1, 2, 3, 4],
             filters: 16,
             out_dim: 16,
@@ -332,7 +332,7 @@ mod tests {
         }
         assert!(NgramCnnConfig::preset("x").is_none());
         let mut c = NgramCnnConfig::tiny();
-        c.widths = vec![16];
+        c.widths = vec![c.sentence_len + 1];
         assert!(c.validate().is_err());
         c.widths = vec![2, 2];
         assert!(c.validate().is_err());

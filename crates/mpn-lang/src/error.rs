@@ -49,6 +49,10 @@ pub enum Error {
         reason: String,
     },
 
+    /// The grounded lexicon could not be read.
+    #[error(transparent)]
+    Lexicon(#[from] mpn_lexicon::LexiconError),
+
     /// Word vectors given in memory are inconsistent (e.g. `vectors.len() != words · dim`).
     #[error("invalid word vectors: {0}")]
     Vectors(String),

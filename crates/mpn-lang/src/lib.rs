@@ -85,7 +85,8 @@ mod tokenizer;
 pub use encoder::{Activation, NgramCnn, NgramCnnConfig, SentenceEncoder};
 pub use error::{Error, Result};
 pub use glove::{Glove, GloveSource, SUBSET_TENSOR, SUBSET_VECTORS, SUBSET_VOCAB};
-pub use grounded::{ground, GroundedLexicon, Grounding};
+pub use grounded::ground;
+pub use mpn_lexicon::{GroundedLexicon, Grounding};
 pub use spell::{Correction, Corrector};
 pub use tokenizer::{
     Encoding, Tokenizer, TokenizerConfig, UnkVector, MAX_SENTENCE_BYTES, MAX_SENTENCE_LEN,

@@ -1,6 +1,7 @@
 //! Word-level tokenizer over the GloVe vocabulary, built with the `tokenizers` crate.
 
 use crate::glove::Glove;
+use crate::spell::Corrector;
 use crate::{Error, Result};
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
@@ -75,6 +76,12 @@ pub struct Encoding {
     pub unknown_words: Vec<String>,
     /// Whether tokens beyond `sentence_len` were dropped.
     pub truncated: bool,
+    /// The dropped tokens (as written in the input), in order: what a sentence longer than
+    /// `sentence_len` loses.
+    pub dropped_words: Vec<String>,
+    /// Unknown words read as a vocabulary word by [`Tokenizer::encode_with`]'s corrector
+    /// (they are not in `unknown_words`).
+    pub corrections: Vec<crate::spell::Correction>,
     /// Number of real (non-pad) tokens kept, `≤ sentence_len`; 0 for empty input.
     pub n_tokens: usize,
 }
@@ -186,6 +193,12 @@ impl Tokenizer {
     /// (`truncated == true`). Errors: input over [`MAX_SENTENCE_BYTES`]
     /// ([`Error::SentenceTooLong`]) or a failure inside `tokenizers` ([`Error::Tokenizer`]).
     pub fn encode(&self, sentence: &str) -> Result<Encoding> {
+        self.encode_with(sentence, None)
+    }
+
+    /// [`Self::encode`], reading each unknown word that `corrector` can correct as its
+    /// correction (listed in [`Encoding::corrections`]).
+    pub fn encode_with(&self, sentence: &str, corrector: Option<&Corrector>) -> Result<Encoding> {
         if sentence.len() > MAX_SENTENCE_BYTES {
             return Err(Error::SentenceTooLong {
                 bytes: sentence.len(),
@@ -198,7 +211,7 @@ impl Tokenizer {
                 .map_err(|e| Error::Tokenizer(e.to_string()))
         };
         let enc = run(&self.inner)?;
-        let ids = enc.get_ids().to_vec();
+        let mut ids = enc.get_ids().to_vec();
         if ids.len() != self.cfg.sentence_len {
             return Err(Error::Tokenizer(format!(
                 "expected {} ids, got {}",
@@ -207,24 +220,51 @@ impl Tokenizer {
             )));
         }
         let n_tokens = enc.get_attention_mask().iter().filter(|m| **m != 0).count();
-        let unknown_words = ids
-            .iter()
-            .zip(enc.get_offsets())
-            .take(n_tokens)
-            .filter(|(id, _)| **id == Self::UNK_ID)
-            .map(|(_, &(a, b))| {
-                sentence
-                    .get(a..b)
-                    .map_or_else(|| Self::UNK.to_owned(), str::to_owned)
-            })
-            .collect();
-        // A full window may have been cut: count the tokens without truncation.
-        let truncated = n_tokens == self.cfg.sentence_len
-            && run(&self.untruncated)?.get_ids().len() > self.cfg.sentence_len;
+        let written = |(a, b): (usize, usize)| {
+            sentence
+                .get(a..b)
+                .map_or_else(|| Self::UNK.to_owned(), str::to_owned)
+        };
+        let mut unknown_words = Vec::new();
+        let mut corrections = Vec::new();
+        for (id, &span) in ids.iter_mut().zip(enc.get_offsets()).take(n_tokens) {
+            if *id != Self::UNK_ID {
+                continue;
+            }
+            let word = written(span);
+            let key = if self.cfg.lowercase {
+                word.to_lowercase()
+            } else {
+                word.clone()
+            };
+            let fixed = corrector
+                .and_then(|c| c.correct(&key))
+                .and_then(|to| self.token_to_id(&to).map(|t| (to, t)));
+            match fixed {
+                Some((to, t)) => {
+                    *id = t;
+                    corrections.push(crate::spell::Correction { from: key, to });
+                }
+                None => unknown_words.push(word),
+            }
+        }
+        // A full window may have been cut: the untruncated pipeline has the rest.
+        let mut dropped_words = Vec::new();
+        if n_tokens == self.cfg.sentence_len {
+            let full = run(&self.untruncated)?;
+            dropped_words = full
+                .get_offsets()
+                .iter()
+                .skip(self.cfg.sentence_len)
+                .map(|&span| written(span))
+                .collect();
+        }
         Ok(Encoding {
             ids,
             unknown_words,
-            truncated,
+            truncated: !dropped_words.is_empty(),
+            dropped_words,
+            corrections,
             n_tokens,
         })
     }

@@ -10,8 +10,10 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mpn_sim::CameraConfig;
 
-use mpn_eval::{Action, EvalError, Observation, Policy};
+use mpn_eval::{Action, EvalError, Observation, Policy, WordCorrection};
+use mpn_lang::Encoding;
 
+use crate::calibration::Calibration;
 use crate::config::RunConfig;
 use crate::model::{Mpn, MpnInput, DOFS};
 use crate::run::{load_weights, read_json};
@@ -25,6 +27,7 @@ pub struct MpnPolicy {
     language: Language,
     dir: PathBuf,
     device: Device,
+    calibration: Option<Calibration>,
     _vars: VarMap,
 }
 
@@ -54,12 +57,14 @@ impl MpnPolicy {
         let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
         let model = Mpn::new(&cfg.model, language.embeddings()?.to_device(device)?, vb)?;
         load_weights(&vars, &dir.join("model.safetensors"))?;
+        let calibration = crate::calibration::load(dir)?;
         Ok(Self {
             cfg,
             model,
             language,
             dir: dir.to_path_buf(),
             device: device.clone(),
+            calibration,
             _vars: vars,
         })
     }
@@ -79,14 +84,24 @@ impl MpnPolicy {
         self.cfg.camera.clone()
     }
 
+    /// The calibrated goal-spread threshold (`calibration.json`), if the checkpoint has one.
+    pub fn calibration(&self) -> Option<&Calibration> {
+        self.calibration.as_ref()
+    }
+
+    /// The language side: tokenizer, word vectors, lexicon.
+    pub fn language(&self) -> &Language {
+        &self.language
+    }
+
     /// The network (for tests and tools that need raw outputs).
     pub fn model(&self) -> &Mpn {
         &self.model
     }
 
     /// Builds the network input for a batch of observations; also returns each sentence's
-    /// unknown words.
-    pub fn input(&self, obs: &[Observation<'_>]) -> Result<(MpnInput, Vec<Vec<String>>)> {
+    /// encoding (unknown, corrected and dropped words).
+    pub fn input(&self, obs: &[Observation<'_>]) -> Result<(MpnInput, Vec<Encoding>)> {
         let dev = self.device.clone();
         let (h, w) = self.image_size();
         for (i, o) in obs.iter().enumerate() {
@@ -108,7 +123,7 @@ impl MpnPolicy {
         for o in obs {
             let enc = self.language.encode(o.sentence)?;
             tokens.extend_from_slice(&enc.ids);
-            unknown.push(enc.unknown_words);
+            unknown.push(enc);
         }
         let l = self.language.sentence_len();
         let mut start = Vec::with_capacity(obs.len() * DOFS);
@@ -154,14 +169,23 @@ impl MpnPolicy {
             .into_iter()
             .zip(goals)
             .zip(unknown)
-            .map(|((t, goal), unknown_words)| Action {
+            .map(|((t, goal), enc)| Action {
                 trajectory: t
                     .into_iter()
                     .map(|r| std::array::from_fn(|j| r[j]))
                     .collect(),
                 dt: self.cfg.model.dmp.dt,
                 goal,
-                unknown_words,
+                unknown_words: enc.unknown_words,
+                corrected_words: enc
+                    .corrections
+                    .into_iter()
+                    .map(|c| WordCorrection {
+                        from: c.from,
+                        to: c.to,
+                    })
+                    .collect(),
+                dropped_words: enc.dropped_words,
             })
             .collect())
     }
@@ -197,6 +221,10 @@ impl Policy for MpnPolicy {
             self.cfg.camera.height as usize,
             self.cfg.camera.width as usize,
         )
+    }
+
+    fn spread_threshold(&self) -> Option<f64> {
+        self.calibration.as_ref().map(|c| c.goal_std_threshold)
     }
 
     fn act(&self, obs: &[Observation<'_>]) -> mpn_eval::Result<Vec<Action>> {

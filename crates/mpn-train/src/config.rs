@@ -148,6 +148,15 @@ impl RunConfig {
         if !(t.invalid_weight.is_finite() && t.invalid_weight >= 0.0) {
             return bad("train.invalid_weight", "must be finite and >= 0".into());
         }
+        if self.model.language.sentence_len != self.language.tokenizer.sentence_len {
+            return bad(
+                "language.tokenizer.sentence_len",
+                format!(
+                    "{} must equal model.language.sentence_len ({})",
+                    self.language.tokenizer.sentence_len, self.model.language.sentence_len
+                ),
+            );
+        }
         self.model
             .validate()
             .map_err(|e| TrainError::format(source, "model", e.to_string()))

@@ -10,6 +10,7 @@
 //! directory ([`run`]) and never the training loop.
 
 pub mod batch;
+pub mod calibration;
 pub mod checkpoint;
 pub mod config;
 pub mod data;

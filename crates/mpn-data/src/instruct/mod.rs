@@ -31,7 +31,7 @@
 
 use std::collections::BTreeSet;
 
-use mpn_sim::{BowlKind, Condition};
+use mpn_sim::{BowlKind, Color, Condition, Shape, Size};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -41,16 +41,22 @@ use crate::{DataError, Result};
 mod features;
 mod morphology;
 mod parse;
+mod typos;
 mod words;
 
 pub use features::{minimal_feature_sets, Features};
 pub use parse::{bowl_words, object_words};
+pub use typos::{known_words, misspell, MAX_TYPO_TRIES};
 use words::{all_lexicons, slot_lexicon, PHRASE_WORDS};
 pub use words::{
     color_words, object_adjectives, shape_words, size_words, Lexicon, Template, CARRY_VERBS,
     COLOR_MODIFIERS, DROP_VERBS, MOVE_VERBS, NOUNS, OBJECTS, PREFIXES, PUT_VERBS, SUFFIXES,
     TEMPLATES,
 };
+
+/// Most words a generated command has (the longest template, every decoration and all
+/// three features in the post-nominal form); a model's `sentence_len` must be at least this.
+pub const MAX_COMMAND_WORDS: usize = 24;
 
 /// Version of the word lists, templates and sampling rules; recorded in dataset manifests.
 pub const INSTRUCT_VERSION: u32 = 2;
@@ -554,4 +560,76 @@ mod samples {
             }
         }
     }
+}
+
+#[cfg(test)]
+mod lengths {
+    use rand::SeedableRng;
+
+    use super::*;
+
+    #[test]
+    fn generated_commands_have_at_most_max_command_words() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for i in 0..50_000usize {
+            let kind = mpn_sim::BowlKind::ALL[i % 20];
+            let f = Features::subsets()[(i / 20) % 8];
+            let split = if i % 2 == 0 {
+                Split::Train
+            } else {
+                Split::HeldOut
+            };
+            let s = describe_kind(kind, f, split, &mut rng);
+            assert!(s.text.split(' ').count() <= MAX_COMMAND_WORDS, "{}", s.text);
+        }
+    }
+}
+
+/// A command for the scene naming `kinds[target]` minimally (as [`describe`] with no
+/// condition, training vocabulary) with one of its bowl feature words misspelled
+/// ([`misspell`]); the instruction's text is the misspelled one. Error when the minimal
+/// command names no feature (a one-bowl scene) or no misspelling of its words exists.
+pub fn describe_with_typo<R: Rng + ?Sized>(
+    kinds: &[BowlKind],
+    target: usize,
+    rng: &mut R,
+) -> Result<(Instruction, String, String)> {
+    let mut ins = describe(kinds, target, None, Split::Train, rng)?;
+    let words: Vec<&str> = ins.text.split(' ').collect();
+    let object = object_words(&words, |_| false);
+    let feature_word = |w: &str| {
+        Color::ALL
+            .iter()
+            .any(|&c| color_words(c).words().any(|x| x == w))
+            || Size::ALL
+                .iter()
+                .any(|&s| size_words(s).words().any(|x| x == w))
+            || Shape::ALL
+                .iter()
+                .any(|&s| shape_words(s).words().any(|x| x == w))
+    };
+    let slots: Vec<usize> = (0..words.len())
+        .filter(|&i| !object[i] && feature_word(words[i]))
+        .collect();
+    let bad = |message: String| DataError::InvalidArgument {
+        what: "typo",
+        message,
+    };
+    if slots.is_empty() {
+        return Err(bad(format!(
+            "`{}` names no bowl feature to misspell",
+            ins.text
+        )));
+    }
+    let at = slots[rng.random_range(0..slots.len())];
+    let original = words[at].to_string();
+    let typo = misspell(&original, rng).ok_or_else(|| {
+        bad(format!(
+            "every one-edit neighbour of `{original}` is a word"
+        ))
+    })?;
+    let mut out: Vec<String> = words.iter().map(|w| w.to_string()).collect();
+    out[at] = typo.clone();
+    ins.text = out.join(" ");
+    Ok((ins, original, typo))
 }

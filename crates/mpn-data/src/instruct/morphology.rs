@@ -1,10 +1,10 @@
-//! Comparative and superlative forms of the size words, read from the grounded lexicon
-//! (`assets/lexicon/grounded.tsv`, built from WordNet's exception lists and regular -er/-est
-//! morphology; see `assets/README.md`), so the generator's degree forms come from the
-//! lexicon rather than a hand list. Embedded at compile time: nothing is read at run time.
+//! Comparative and superlative forms of the size words, from the grounded lexicon
+//! ([`mpn_lexicon::GroundedLexicon::shipped`], built from WordNet's exception lists and
+//! regular -er/-est morphology), so the generator's degree forms come from the lexicon
+//! rather than a hand list. Only words of the GloVe subset are used, so every generated
+//! sentence reads the same under plain and grounded word vectors.
 
-/// The lexicon's rows for words in the GloVe subset.
-const GROUNDED_TSV: &str = include_str!("../../../../assets/lexicon/grounded.tsv");
+use mpn_lexicon::{Degree, GroundedLexicon};
 
 /// A degree form of a base word.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -17,42 +17,24 @@ pub(crate) struct DegreeForm {
     pub superlative: bool,
 }
 
-/// Every comparative and superlative the lexicon lists, in its (alphabetical) row order.
+/// Every comparative and superlative of the lexicon that GloVe has, sorted by word.
 pub(crate) fn degree_forms() -> Vec<DegreeForm> {
-    let mut out = Vec::new();
-    let mut columns: Option<(usize, usize, usize)> = None;
-    for line in GROUNDED_TSV.lines() {
-        if line.starts_with('#') || line.trim().is_empty() {
-            continue;
-        }
-        let cells: Vec<&'static str> = line.split('\t').collect();
-        let Some((word, degree, base)) = columns else {
-            let find = |name: &str| cells.iter().position(|c| *c == name);
-            columns = find("word")
-                .zip(find("degree"))
-                .zip(find("base"))
-                .map(|((w, d), b)| (w, d, b));
-            continue;
-        };
-        let (Some(&w), Some(&d), Some(&b)) = (cells.get(word), cells.get(degree), cells.get(base))
-        else {
-            continue;
-        };
-        match d {
-            "comparative" => out.push(DegreeForm {
+    let lex = GroundedLexicon::shipped();
+    lex.words()
+        .filter_map(|w| {
+            let e = lex.get(w)?;
+            let superlative = match e.degree? {
+                Degree::Comparative => false,
+                Degree::Superlative => true,
+                Degree::Positive => return None,
+            };
+            e.in_glove.then_some(DegreeForm {
                 word: w,
-                base: b,
-                superlative: false,
-            }),
-            "superlative" => out.push(DegreeForm {
-                word: w,
-                base: b,
-                superlative: true,
-            }),
-            _ => {}
-        }
-    }
-    out
+                base: e.base.as_str(),
+                superlative,
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -94,7 +94,7 @@ impl Policy for Oracle {
                     goal: *trajectory.last().unwrap(),
                     trajectory,
                     dt: self.dt,
-                    unknown_words: Vec::new(),
+                    ..Action::default()
                 }
             })
             .collect())
@@ -173,8 +173,8 @@ fn oracle_succeeds_in_every_condition_and_the_json_has_the_schema() {
     assert_eq!(u["valid_goal_std_mean"], 0.0);
     assert_eq!(u["invalid_goal_std_mean"], 0.0);
     assert_eq!(u["auroc_invalid"], 0.5);
-    // Per-episode records: 5 × 10, conditions in order.
-    assert_eq!(report.episodes.len(), 50);
+    // Per-episode records: every condition × 10, conditions in order.
+    assert_eq!(report.episodes.len(), EvalCondition::ALL.len() * 10);
     // Round trip through text keeps the condition order (a `Value` map would sort it).
     let text = serde_json::to_string(&report).unwrap();
     let back: EvalReport = serde_json::from_str(&text).unwrap();
@@ -420,6 +420,7 @@ impl Policy for Broken {
                 dt: 0.025,
                 goal: [f32::NAN; 7],
                 unknown_words: vec!["zzz".into()],
+                ..Action::default()
             })
             .collect())
     }

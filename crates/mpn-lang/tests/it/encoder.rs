@@ -6,6 +6,14 @@ use candle_nn::{VarBuilder, VarMap};
 use mpn_lang::{Error, NgramCnn, NgramCnnConfig, SentenceEncoder};
 use mpn_nn::DropoutRng;
 
+/// A preset on this test's plain GloVe tokenizer (50-d vectors, `l_s` 15) instead of the
+/// presets' grounded 62-d vectors and `l_s` 32.
+fn plain(mut cfg: NgramCnnConfig) -> NgramCnnConfig {
+    cfg.embedding_dim = 50;
+    cfg.sentence_len = tokenizer().sentence_len();
+    cfg
+}
+
 fn build(cfg: &NgramCnnConfig) -> (VarMap, NgramCnn) {
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
@@ -30,7 +38,7 @@ const SENTENCES: [&str; 3] = [
 #[test]
 fn shapes_for_every_preset() {
     for name in ["tiny", "quick", "paper"] {
-        let cfg = NgramCnnConfig::preset(name).unwrap();
+        let cfg = plain(NgramCnnConfig::preset(name).unwrap());
         let (_vm, enc) = build(&cfg);
         let x = ids(&SENTENCES);
         assert_eq!(enc.sentence_matrix(&x).unwrap().dims(), &[3, 15, 50]);
@@ -44,7 +52,7 @@ fn shapes_for_every_preset() {
 
 #[test]
 fn every_parameter_gets_a_gradient_and_the_embeddings_none() {
-    let cfg = NgramCnnConfig::tiny();
+    let cfg = plain(NgramCnnConfig::tiny());
     let (vm, enc) = build(&cfg);
     let x = ids(&SENTENCES);
     let rng = DropoutRng::new(0);
@@ -98,7 +106,7 @@ fn every_parameter_gets_a_gradient_and_the_embeddings_none() {
 
 #[test]
 fn dropout_only_in_training_and_sentences_differ() {
-    let mut cfg = NgramCnnConfig::tiny();
+    let mut cfg = plain(NgramCnnConfig::tiny());
     cfg.dropout = 0.5;
     let (_vm, enc) = build(&cfg);
     let x = ids(&SENTENCES);
@@ -127,7 +135,7 @@ fn dropout_only_in_training_and_sentences_differ() {
 
 #[test]
 fn bad_ids_are_errors() {
-    let (_vm, enc) = build(&NgramCnnConfig::tiny());
+    let (_vm, enc) = build(&plain(NgramCnnConfig::tiny()));
     let short = Tensor::zeros((2, 10), DType::U32, &Device::Cpu).unwrap();
     assert!(matches!(
         enc.encode_t(&short, None),
@@ -147,7 +155,7 @@ fn bad_ids_are_errors() {
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
     let wrong = Tensor::zeros((10, 7), DType::F32, &Device::Cpu).unwrap();
     assert!(matches!(
-        NgramCnn::new(&NgramCnnConfig::tiny(), wrong, vb),
+        NgramCnn::new(&plain(NgramCnnConfig::tiny()), wrong, vb),
         Err(Error::Shape {
             what: "embeddings",
             ..
@@ -157,10 +165,10 @@ fn bad_ids_are_errors() {
 
 #[test]
 fn parameter_count_is_what_new_creates() {
-    let mut odd = NgramCnnConfig::tiny();
+    let mut odd = plain(NgramCnnConfig::tiny());
     (odd.widths, odd.filters, odd.out_dim) = (vec![5, 2], 3, 7);
     for cfg in ["tiny", "quick", "paper"]
-        .map(|n| NgramCnnConfig::preset(n).unwrap())
+        .map(|n| plain(NgramCnnConfig::preset(n).unwrap()))
         .into_iter()
         .chain([odd])
     {
@@ -169,7 +177,7 @@ fn parameter_count_is_what_new_creates() {
         assert_eq!(cfg.parameter_count(), built as f64, "{cfg:?}");
     }
     // Hostile sizes stay finite numbers instead of overflowing.
-    let mut huge = NgramCnnConfig::tiny();
+    let mut huge = plain(NgramCnnConfig::tiny());
     (huge.filters, huge.out_dim) = (usize::MAX, usize::MAX);
     assert!(huge.parameter_count() > 1e38);
 }

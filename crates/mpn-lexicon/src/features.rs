@@ -1,0 +1,62 @@
+//! The grounded feature vector of a word and the colour maths behind it.
+
+use palette::color_difference::Ciede2000;
+use palette::{IntoColor, Lab, Srgb};
+
+use crate::lexicon::{GroundedEntry, ShapeClass};
+
+/// How the grounded part of a word vector is built (see the crate docs).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grounding {
+    /// Colours the similarities `s_i` are measured to, sRGB.
+    pub anchors: Vec<[u8; 3]>,
+    /// Multiplies the grounded part (GloVe vectors have norm ≈ 5; the features ≈ 1).
+    pub scale: f32,
+}
+
+/// Grounded features per entry: 7 + number of anchors.
+pub fn grounded_dim(anchors: usize) -> usize {
+    7 + anchors
+}
+
+/// CIELAB (D65) of an sRGB colour.
+pub fn srgb_to_lab(rgb: [u8; 3]) -> [f32; 3] {
+    let lab: Lab = Srgb::new(rgb[0], rgb[1], rgb[2])
+        .into_format::<f32>()
+        .into_linear()
+        .into_color();
+    [lab.l, lab.a, lab.b]
+}
+
+/// CIEDE2000 colour difference of two CIELAB colours.
+pub fn delta_e2000(a: [f32; 3], b: [f32; 3]) -> f32 {
+    let lab = |c: [f32; 3]| Lab::<palette::white_point::D65, f32>::new(c[0], c[1], c[2]);
+    lab(a).difference(lab(b))
+}
+
+impl Grounding {
+    /// The grounded part `scale · g` of a word's vector (zeros for `None`).
+    pub fn features(&self, entry: Option<&GroundedEntry>) -> Vec<f32> {
+        let mut g = vec![0f32; grounded_dim(self.anchors.len())];
+        let Some(e) = entry else {
+            return g;
+        };
+        if let Some(lab) = e.lab {
+            g[0] = 1.0;
+            g[1] = lab[0] / 100.0;
+            g[2] = lab[1] / 100.0;
+            g[3] = lab[2] / 100.0;
+            for (i, a) in self.anchors.iter().enumerate() {
+                let de = delta_e2000(lab, srgb_to_lab(*a)) / 25.0;
+                g[7 + i] = (-0.5 * de * de).exp();
+            }
+        }
+        g[4] = e.size.unwrap_or(0.0);
+        g[5] = (e.shape == Some(ShapeClass::Round)) as u8 as f32;
+        g[6] = (e.shape == Some(ShapeClass::Square)) as u8 as f32;
+        for v in &mut g {
+            *v *= self.scale;
+        }
+        g
+    }
+}

@@ -1,0 +1,81 @@
+//! The grounded lexicon: what public lexicons say a word means for the binning task's
+//! features, as plain data.
+//!
+//! Static word embeddings place colour names poorly (GloVe puts *sapphire* next to *ruby*);
+//! the XKCD colour survey and WordNet know better. The asset `assets/lexicon/grounded.tsv`
+//! (built by `scripts/lexicon/build_grounded.py`; provenance in `assets/README.md`) gives a
+//! word its survey colour in CIELAB, a size polarity (+1 large, −1 small), a shape class
+//! (round, square) and, for size words, the degree and lemma (`bigger` → `big`). This crate
+//! parses it ([`GroundedLexicon`], also [`GroundedLexicon::shipped`], embedded at compile
+//! time) and turns an entry into the small feature vector ([`Grounding::features`])
+//!
+//! ```text
+//! g = [is_colour, L/100, a/100, b/100, size, is_round, is_square, s_1 … s_k]
+//! s_i = exp(−(ΔE₀₀(word, anchor_i) / 25)² / 2)
+//! ```
+//!
+//! that `mpn-lang` appends to a word's GloVe vector, the anchors being colours the caller
+//! cares about (the bowls'). It depends on nothing of mpn: the sentence encoder, the
+//! instruction generator and the evaluation's command reader all read the same lexicon.
+
+mod error;
+mod features;
+mod lexicon;
+
+pub use error::{LexiconError, Result};
+pub use features::{delta_e2000, grounded_dim, srgb_to_lab, Grounding};
+pub use lexicon::{Degree, GroundedEntry, GroundedLexicon, ShapeClass};
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    const TSV: &str =
+        "# x format 1\nword\tcolor_L\tcolor_a\tcolor_b\tsize\tshape\tdegree\tbase\tsources\n\
+        big\t\t\t\t+1\t\tpositive\tbig\twordnet\n\
+        navy\t20\t10\t-40\t\t\t\tnavy\txkcd\n";
+
+    #[test]
+    fn parses_and_grounds() {
+        let mut lex = GroundedLexicon::default();
+        lex.extend_from_tsv(TSV, Path::new("t.tsv"), true).unwrap();
+        assert_eq!(lex.get("big").unwrap().size, Some(1.0));
+        let g = Grounding {
+            anchors: vec![[40, 80, 215], [215, 40, 40]],
+            scale: 2.0,
+        };
+        let f = g.features(lex.get("navy"));
+        assert_eq!(f.len(), 9);
+        assert_eq!(f[0], 2.0);
+        assert!(f[7] > f[8], "navy is nearer blue than red: {f:?}");
+        assert_eq!(g.features(None), vec![0.0; 9]);
+    }
+
+    #[test]
+    fn the_shipped_lexicon_parses() {
+        let lex = GroundedLexicon::shipped();
+        assert!(lex.len() > 400, "{}", lex.len());
+        assert!(lex.get("sapphire").and_then(|e| e.lab).is_some());
+        assert_eq!(lex.get("bigger").and_then(|e| e.size), Some(1.0));
+        let dir = GroundedLexicon::default_asset_dir();
+        assert_eq!(&GroundedLexicon::load(&dir).unwrap(), lex);
+    }
+
+    #[test]
+    fn bad_rows_name_the_file_and_line() {
+        let mut lex = GroundedLexicon::default();
+        let bad = TSV.replace("+1", "+2");
+        let e = lex
+            .extend_from_tsv(&bad, Path::new("lex.tsv"), true)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("lex.tsv:3") && e.contains("big"), "{e}");
+        let e = GroundedLexicon::default()
+            .extend_from_tsv("word\n", Path::new("x.tsv"), true)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.tsv:1"), "{e}");
+    }
+}
