@@ -20,6 +20,7 @@ pub mod metrics;
 pub mod model;
 pub mod optim;
 pub mod run;
+pub mod similarity;
 pub mod trainer;
 pub mod vocab;
 

@@ -382,3 +382,65 @@ fn at_least_180k_unique_train_sentences() {
     );
     assert!(distinct >= 180_000, "only {distinct} distinct sentences");
 }
+
+#[test]
+fn the_new_forms_appear_in_both_splits_as_specified() {
+    use mpn_data::instruct::{COLOR_MODIFIERS, PREFIXES, SUFFIXES};
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let held = held_out_words();
+    let mut seen: HashMap<(Split, &str), usize> = HashMap::new();
+    let mut count = |split: Split, key: &'static str| *seen.entry((split, key)).or_default() += 1;
+    for i in 0..20_000 {
+        let kind = BowlKind::ALL[i % 20];
+        let features = Features::subsets()[1 + (i / 20) % 7];
+        for split in [Split::Train, Split::HeldOut] {
+            let s = describe_kind(kind, features, split, &mut rng).text;
+            let words: Vec<&str> = s.split(' ').collect();
+            let has = |l: &mpn_data::instruct::Lexicon| {
+                l.words().any(|entry| {
+                    s.starts_with(entry) || s.ends_with(entry) || words.contains(&entry)
+                })
+            };
+            if PREFIXES.words().any(|p| s.starts_with(&format!("{p} "))) {
+                count(split, "prefix");
+            }
+            if SUFFIXES.words().any(|p| s.ends_with(&format!(" {p}"))) {
+                count(split, "suffix");
+            }
+            if has(&COLOR_MODIFIERS) {
+                count(split, "color modifier");
+            }
+            if bowl_words(&s).len() < words.len() - 1 {
+                count(split, "object adjective");
+            }
+            for w in &words {
+                match *w {
+                    "bigger" | "smaller" | "tinier" | "larger" => count(split, "comparative"),
+                    "biggest" | "tiniest" => count(split, "train superlative"),
+                    "largest" | "smallest" => count(split, "held-out superlative"),
+                    _ => {}
+                }
+            }
+            if split == Split::Train {
+                assert!(!words.iter().any(|w| held.contains(*w)), "{s}");
+            }
+        }
+    }
+    for key in [
+        "prefix",
+        "suffix",
+        "color modifier",
+        "object adjective",
+        "comparative",
+        "train superlative",
+    ] {
+        for split in [Split::Train, Split::HeldOut] {
+            assert!(
+                seen.get(&(split, key)).copied().unwrap_or(0) > 50,
+                "{key} in {split:?}: {seen:?}"
+            );
+        }
+    }
+    assert_eq!(seen.get(&(Split::Train, "held-out superlative")), None);
+    assert!(seen[&(Split::HeldOut, "held-out superlative")] > 50);
+}

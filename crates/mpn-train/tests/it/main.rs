@@ -1,3 +1,4 @@
 //! Integration tests of the public `mpn-train` API.
+mod language;
 mod optim;
 mod train;
