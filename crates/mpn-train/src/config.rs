@@ -53,6 +53,11 @@ pub struct TrainParams {
     /// Weight of the outlier-exposure hinge in the total loss.
     #[serde(default = "default_invalid_weight")]
     pub invalid_weight: f64,
+    /// Weight of the landing term: the mean squared distance (cm²) between the tool
+    /// positions (forward kinematics) of the predicted and demonstrated goals
+    /// ([`crate::landing`]); 0 = off, the paper's joint-space losses only.
+    #[serde(default)]
+    pub landing_loss_weight: f64,
 }
 
 fn default_invalid_margin() -> f64 {
@@ -144,6 +149,12 @@ impl RunConfig {
         }
         if !(t.invalid_margin.is_finite() && t.invalid_margin > 0.0) {
             return bad("train.invalid_margin", "must be finite and > 0".into());
+        }
+        if !(t.landing_loss_weight.is_finite() && t.landing_loss_weight >= 0.0) {
+            return bad(
+                "train.landing_loss_weight",
+                "must be finite and >= 0".into(),
+            );
         }
         if !(t.invalid_weight.is_finite() && t.invalid_weight >= 0.0) {
             return bad("train.invalid_weight", "must be finite and >= 0".into());

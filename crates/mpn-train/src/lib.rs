@@ -15,6 +15,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 mod error;
+pub mod landing;
 pub mod loss;
 pub mod metrics;
 pub mod model;

@@ -6,6 +6,7 @@ use candle_core::{Device, Tensor};
 use crate::batch::{make_batch, Batch};
 use crate::config::TrainParams;
 use crate::data::SplitData;
+use crate::landing::LandingFk;
 use crate::model::{JointNorm, Mpn, MpnInput, DOFS};
 use crate::Result;
 
@@ -32,6 +33,9 @@ pub struct LossTerms {
     pub goal: f64,
     /// Outlier-exposure hinge ([`invalid_spread_hinge`], before its weight; 0 without).
     pub invalid: f64,
+    /// Landing term: mean squared TCP distance of the predicted and demonstrated goals,
+    /// cm² ([`LandingFk::landing_mse_cm2`], before its weight; 0 without).
+    pub landing: f64,
 }
 
 /// Forward pass and loss.
@@ -43,8 +47,15 @@ pub struct LossTerms {
 ///
 /// With outlier-exposure rows ([`Batch::invalid`]) they go through the same forward pass
 /// (one batch, independent dropout masks per row) and [`invalid_spread_hinge`] ×
-/// `invalid_weight` is added; with `train = false` (validation) they are ignored.
-pub fn loss(model: &Mpn, batch: &Batch, p: &TrainParams, train: bool) -> Result<LossTerms> {
+/// `invalid_weight` is added; with `train = false` (validation) they are ignored. With
+/// `landing` (and `p.landing_loss_weight > 0`) the landing term × its weight is added.
+pub fn loss(
+    model: &Mpn,
+    batch: &Batch,
+    p: &TrainParams,
+    train: bool,
+    landing: Option<&LandingFk>,
+) -> Result<LossTerms> {
     let invalid = batch.invalid.as_ref().filter(|_| train);
     let (weights, goal_pred, invalid_goals) = match invalid {
         None => {
@@ -71,7 +82,7 @@ pub fn loss(model: &Mpn, batch: &Batch, p: &TrainParams, train: bool) -> Result<
     let traj = model
         .dmp()
         .rollout_mse(&params, &batch.target, Some(&p.dof_weights))?;
-    let mut terms = goal_and_total(traj, &goal_pred, batch, p)?;
+    let mut terms = goal_and_total(traj, &goal_pred, batch, p, landing)?;
     if let Some(g) = invalid_goals {
         let hinge = invalid_spread_hinge(&g, p.invalid_margin)?;
         terms.invalid = hinge.to_scalar::<f32>()? as f64;
@@ -86,15 +97,23 @@ fn goal_and_total(
     goal_pred: &Tensor,
     batch: &Batch,
     p: &TrainParams,
+    landing: Option<&LandingFk>,
 ) -> Result<LossTerms> {
     let t = batch.target.dims()[1];
     let last = batch.target.narrow(1, t - 1, 1)?.squeeze(1)?;
     let goal = mpn_dmp::trajectory_mse(goal_pred, &last, Some(&p.dof_weights))?;
-    let total = (&traj + (&goal * p.goal_loss_weight)?)?;
+    let mut total = (&traj + (&goal * p.goal_loss_weight)?)?;
+    let mut landing_cm2 = 0.0;
+    if let Some(fk) = landing.filter(|_| p.landing_loss_weight > 0.0) {
+        let l = fk.landing_mse_cm2(goal_pred, &last)?;
+        landing_cm2 = l.to_scalar::<f32>()? as f64;
+        total = (&total + (l * p.landing_loss_weight)?)?;
+    }
     Ok(LossTerms {
         trajectory: traj.to_scalar::<f32>()? as f64,
         goal: goal.to_scalar::<f32>()? as f64,
         invalid: 0.0,
+        landing: landing_cm2,
         total,
     })
 }
@@ -106,12 +125,13 @@ pub fn evaluate_loss(
     norm: &JointNorm,
     p: &TrainParams,
     dev: &Device,
+    landing: Option<&LandingFk>,
 ) -> Result<(f64, f64, f64)> {
     let idx: Vec<usize> = (0..data.len()).collect();
     let (mut tot, mut traj, mut goal) = (0.0, 0.0, 0.0);
     for chunk in idx.chunks(p.batch_size.max(1)) {
         let batch = make_batch(data, chunk, norm, dev)?;
-        let t = loss(model, &batch, p, false)?;
+        let t = loss(model, &batch, p, false, landing)?;
         let w = chunk.len() as f64;
         tot += t.total.to_scalar::<f32>()? as f64 * w;
         traj += t.trajectory * w;
@@ -137,7 +157,7 @@ mod tests {
     fn unfused_loss(model: &Mpn, batch: &Batch, p: &TrainParams) -> Result<LossTerms> {
         let out = model.forward_t(&batch.input, true)?;
         let traj = mpn_dmp::trajectory_mse(&out.trajectory, &batch.target, Some(&p.dof_weights))?;
-        goal_and_total(traj, &out.goal, batch, p)
+        goal_and_total(traj, &out.goal, batch, p, None)
     }
 
     #[test]
@@ -182,7 +202,7 @@ mod tests {
         };
         // Same dropout masks for both passes.
         model.reseed(11);
-        let fused = loss(&model, &batch, &cfg.train, true).unwrap();
+        let fused = loss(&model, &batch, &cfg.train, true, None).unwrap();
         model.reseed(11);
         let plain = unfused_loss(&model, &batch, &cfg.train).unwrap();
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * b.abs().max(1e-3);

@@ -23,6 +23,9 @@ pub struct EpochMetrics {
     /// Mean outlier-exposure hinge (0 when off).
     #[serde(default)]
     pub train_invalid: f64,
+    /// Mean landing term, cm² (0 when off).
+    #[serde(default)]
+    pub train_landing_cm2: f64,
     /// Validation loss (dropout off).
     pub val_loss: f64,
     /// Validation trajectory MSE.

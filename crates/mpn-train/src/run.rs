@@ -56,6 +56,9 @@ pub struct EpochProgress {
     pub trajectory: f64,
     /// Sum of batch outlier-exposure hinge × batch size.
     pub invalid: f64,
+    /// Sum of batch landing term (cm²) × batch size.
+    #[serde(default)]
+    pub landing: f64,
     /// Samples trained in the epoch so far.
     pub count: usize,
     /// Training wall time of the epoch so far, seconds (informational).

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::batch::make_batch_with_invalid;
 use crate::config::RunConfig;
 use crate::data::{DataRef, SplitData};
+use crate::landing::LandingFk;
 use crate::loss::{evaluate_loss, loss};
 use crate::metrics::{append_metrics, loss_curve, truncate_metrics, EpochMetrics};
 use crate::model::{JointNorm, Mpn};
@@ -116,8 +117,14 @@ pub fn train_on(
         }
         let sums = run.train_epoch(train_split, total_steps, &mut opts, &mut clock)?;
         let t_val = Instant::now();
-        let (val_loss, val_traj, val_goal) =
-            evaluate_loss(&run.model, val_split, &run.norm, p, &run.device)?;
+        let (val_loss, val_traj, val_goal) = evaluate_loss(
+            &run.model,
+            val_split,
+            &run.norm,
+            p,
+            &run.device,
+            run.landing.as_ref(),
+        )?;
         let epoch = run.state.epoch + 1;
         run.state.epoch = epoch;
         let improved = val_loss < run.state.best_val_loss;
@@ -131,6 +138,7 @@ pub fn train_on(
             train_loss: sums.loss / sums.count as f64,
             train_trajectory: sums.trajectory / sums.count as f64,
             train_invalid: sums.invalid / sums.count as f64,
+            train_landing_cm2: sums.landing / sums.count as f64,
             val_loss,
             val_trajectory: val_traj,
             val_goal,
@@ -191,6 +199,8 @@ struct Throughput {
 /// An open run: its directory, config, model, optimizer and resume state.
 struct Run {
     _lock: mpn_data::lock::DirLock,
+    /// Forward kinematics for the landing term (when its weight is > 0).
+    landing: Option<LandingFk>,
     dir: RunDir,
     cfg: RunConfig,
     norm: JointNorm,
@@ -281,8 +291,14 @@ impl Run {
                 }
             }
         };
+        let landing = if cfg.train.landing_loss_weight > 0.0 {
+            Some(LandingFk::new(&mpn_sim::Robot::ur5()?, &norm, device)?)
+        } else {
+            None
+        };
         Ok(Run {
             _lock: lock,
+            landing,
             dir,
             cfg,
             norm,
@@ -351,7 +367,7 @@ impl Run {
         self.model.reseed(step_seed);
         let batch =
             make_batch_with_invalid(data, chunk, p.invalid_per_batch, &self.norm, &self.device)?;
-        let terms = loss(&self.model, &batch, p, true)?;
+        let terms = loss(&self.model, &batch, p, true, self.landing.as_ref())?;
         let value = terms.total.to_scalar::<f32>()? as f64;
         if !value.is_finite() {
             return Err(TrainError::NotConverging(format!(
@@ -379,6 +395,7 @@ impl Run {
         sums.loss += value * w;
         sums.trajectory += terms.trajectory * w;
         sums.invalid += terms.invalid * w;
+        sums.landing += terms.landing * w;
         sums.count += chunk.len();
         Ok(value)
     }
