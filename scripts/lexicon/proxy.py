@@ -3,7 +3,7 @@
 
 For each bowl feature class (5 colours, 2 sizes, 2 shapes) the centroid of the
 *training* synonyms' vectors (the ``train:`` lists of ``color_words`` / ``size_words`` /
-``shape_words`` in ``crates/mpn-train/src/instruct.rs``) is computed, and every unseen
+``shape_words`` in ``crates/mpn-data/src/instruct/words.rs``) is computed, and every unseen
 test word is given the class of the nearest centroid, among the classes of its feature.
 Vectors are mean-centred per feature (minus the mean of that feature's class centroids)
 and compared by cosine similarity; the Euclidean distance (centring-invariant) is
@@ -351,7 +351,7 @@ def main(argv=None) -> int:
     p.add_argument("--glove-dir", type=Path, default=Path("assets/glove"))
     p.add_argument("--grounded", type=Path, default=Path("assets/lexicon/grounded.tsv"))
     p.add_argument("--grounded-oov", type=Path, default=Path("assets/lexicon/grounded_oov.tsv"))
-    p.add_argument("--instruct", type=Path, default=Path("crates/mpn-train/src/instruct.rs"))
+    p.add_argument("--instruct", type=Path, default=Path("crates/mpn-data/src/instruct/words.rs"))
     p.add_argument("--kinds", type=Path, default=Path("crates/mpn-sim/src/kinds.rs"))
     p.add_argument("--out", type=Path, default=None, help="also write the report here")
     args = p.parse_args(argv)
