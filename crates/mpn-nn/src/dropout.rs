@@ -13,36 +13,64 @@ use crate::{Error, Result};
 /// Forward passes take `&self`, so the stream sits behind a mutex. Masks are drawn in the
 /// order the dropouts run: a network that runs them in a fixed order and reseeds before
 /// every step draws the same masks on every run.
+///
+/// A stream can also be split into *groups* ([`DropoutRng::reseed_groups`]): a tensor whose
+/// rows are `G` equal blocks (G stochastic passes stacked along the batch) then draws each
+/// block's mask from its own stream, so one batched forward pass gives exactly the masks of
+/// G separate passes, each run on its own stream.
 #[derive(Debug)]
-pub struct DropoutRng(Mutex<ChaCha8Rng>);
+pub struct DropoutRng(Mutex<Vec<ChaCha8Rng>>);
 
 impl DropoutRng {
     /// A stream seeded with `seed`.
     pub fn new(seed: u64) -> Self {
-        Self(Mutex::new(ChaCha8Rng::seed_from_u64(seed)))
+        Self(Mutex::new(vec![ChaCha8Rng::seed_from_u64(seed)]))
     }
 
     /// Restarts the stream from `seed` (the state is replaced whole, so this also recovers
     /// a stream poisoned by a panic).
     pub fn reseed(&self, seed: u64) {
+        self.reseed_groups(&[seed]);
+    }
+
+    /// One stream per group, seeded with `seeds` (see the type's docs); every mask drawn
+    /// until the next reseed must have a multiple of `seeds.len()` elements. An empty
+    /// `seeds` is one stream seeded 0.
+    pub fn reseed_groups(&self, seeds: &[u64]) {
         let mut rng = self.0.lock().unwrap_or_else(PoisonError::into_inner);
-        *rng = ChaCha8Rng::seed_from_u64(seed);
+        *rng = if seeds.is_empty() {
+            vec![ChaCha8Rng::seed_from_u64(0)]
+        } else {
+            seeds
+                .iter()
+                .map(|&s| ChaCha8Rng::seed_from_u64(s))
+                .collect()
+        };
         drop(rng);
         self.0.clear_poison();
     }
 
     /// `n` inverted-dropout mask values: `1 / keep` with probability `keep`, else 0.
     fn mask(&self, n: usize, keep: f32) -> Result<Vec<f32>> {
-        let mut rng = self.0.lock().map_err(|_| Error::Poisoned)?;
-        Ok((0..n)
-            .map(|_| {
+        let mut streams = self.0.lock().map_err(|_| Error::Poisoned)?;
+        let g = streams.len();
+        if n % g != 0 {
+            return Err(Error::Groups {
+                elements: n,
+                groups: g,
+            });
+        }
+        let mut out = Vec::with_capacity(n);
+        for rng in streams.iter_mut() {
+            out.extend((0..n / g).map(|_| {
                 if rng.random::<f32>() < keep {
                     1.0 / keep
                 } else {
                     0.0
                 }
-            })
-            .collect())
+            }));
+        }
+        Ok(out)
     }
 }
 
@@ -96,6 +124,26 @@ mod tests {
 
     fn values(t: &Tensor) -> Vec<f32> {
         t.to_vec1::<f32>().unwrap()
+    }
+
+    #[test]
+    fn grouped_streams_equal_separate_passes() {
+        let d = SeededDropout::new(0.5).unwrap();
+        let (x1, x3) = (ones(8), ones(24));
+        let batched = DropoutRng::new(0);
+        batched.reseed_groups(&[10, 11, 12]);
+        let all = values(&d.forward(&x3, Some(&batched)).unwrap());
+        for (k, seed) in [10u64, 11, 12].iter().enumerate() {
+            let one = DropoutRng::new(*seed);
+            assert_eq!(
+                values(&d.forward(&x1, Some(&one)).unwrap()),
+                all[k * 8..(k + 1) * 8]
+            );
+        }
+        assert!(
+            d.forward(&ones(7), Some(&batched)).is_err(),
+            "7 rows do not split in 3"
+        );
     }
 
     #[test]

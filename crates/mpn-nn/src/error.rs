@@ -15,6 +15,16 @@ pub enum Error {
         p: f32,
     },
 
+    /// A mask of `elements` values cannot be split into the `groups` equal blocks of a
+    /// grouped [`crate::DropoutRng`].
+    #[error("a dropout mask of {elements} values does not split into {groups} equal groups")]
+    Groups {
+        /// Values in the mask.
+        elements: usize,
+        /// Streams of the RNG.
+        groups: usize,
+    },
+
     /// A thread panicked while drawing from the [`crate::DropoutRng`]; its state is
     /// unknown until [`crate::DropoutRng::reseed`].
     #[error("the dropout RNG was poisoned by a panic; reseed it")]

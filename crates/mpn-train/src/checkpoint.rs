@@ -191,28 +191,50 @@ impl MpnPolicy {
     }
 
     /// Goals of `passes` MC-dropout passes per observation ([`Policy::sample_goals`] with
-    /// this crate's error type); the dropout RNG is reseeded first, so the same
-    /// observations always give the same samples.
+    /// this crate's error type). The passes run batched: up to [`MC_ROWS`] rows per forward
+    /// pass, the observations stacked once per pass, and each pass draws its masks from a
+    /// stream of its own (seeded from the pass number), so the samples do not depend on how
+    /// the passes are batched, and the same observations always give the same samples.
     pub fn mc_goals(
         &self,
         obs: &[Observation<'_>],
         passes: usize,
     ) -> Result<Vec<Vec<[f32; DOFS]>>> {
         let mut out = vec![Vec::with_capacity(passes); obs.len()];
-        if obs.is_empty() {
+        if obs.is_empty() || passes == 0 {
             return Ok(out);
         }
         let (input, _) = self.input(obs)?;
-        // Reproducible MC passes: the same observations give the same spread.
-        self.model.reseed(0x4D43_5F44_524F_5055);
-        for _ in 0..passes {
-            let (_, goal) = self.model.params_t(&input, true)?;
-            for (o, g) in out.iter_mut().zip(self.goals_of(&goal)?) {
-                o.push(g);
+        let b = obs.len();
+        let per_call = (MC_ROWS / b).clamp(1, passes);
+        let mut first = 0;
+        while first < passes {
+            let n = per_call.min(passes - first);
+            let seeds: Vec<u64> = (first..first + n).map(mc_pass_seed).collect();
+            self.model.reseed_groups(&seeds);
+            let rows: Vec<u32> = (0..n).flat_map(|_| 0..b as u32).collect();
+            let rows = Tensor::from_vec(rows, n * b, &self.device)?;
+            let stacked = MpnInput {
+                images: input.images.index_select(&rows, 0)?,
+                tokens: input.tokens.index_select(&rows, 0)?,
+                start: input.start.index_select(&rows, 0)?,
+            };
+            let goal = self.model.goal_t(&stacked, true)?;
+            for (r, g) in self.goals_of(&goal)?.into_iter().enumerate() {
+                out[r % b].push(g);
             }
+            first += n;
         }
         Ok(out)
     }
+}
+
+/// Most stacked rows (observations × passes) per batched MC-dropout forward pass.
+pub const MC_ROWS: usize = 256;
+
+/// The dropout stream seed of MC pass `k`.
+fn mc_pass_seed(k: usize) -> u64 {
+    0x4D43_5F44_524F_5055u64.wrapping_add((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
 impl Policy for MpnPolicy {

@@ -361,6 +361,13 @@ impl Mpn {
         self.rng.reseed(seed);
     }
 
+    /// Splits the dropout RNG into one stream per block of rows (see
+    /// [`mpn_nn::DropoutRng::reseed_groups`]): for a batch of `seeds.len()` stacked copies
+    /// of the same observations, each copy's masks come from its own stream.
+    pub fn reseed_groups(&self, seeds: &[u64]) {
+        self.rng.reseed_groups(seeds);
+    }
+
     /// The configuration.
     pub fn config(&self) -> &MpnConfig {
         &self.cfg
@@ -371,17 +378,23 @@ impl Mpn {
         &self.dmp
     }
 
-    /// DMP parameters only (no rollout). `train` turns dropout on (training and MC passes),
-    /// every mask drawn from the model's seeded stream (see [`Mpn::reseed`]).
-    pub fn params_t(&self, input: &MpnInput, train: bool) -> Result<(Tensor, Tensor)> {
-        let b = input.images.dims().first().copied().unwrap_or(0);
+    /// The shared hidden layer `h` after its dropout: encoders, task embedding, perceptron.
+    fn hidden_t(&self, input: &MpnInput, train: bool) -> Result<Tensor> {
         let train = train.then_some(&self.rng);
         let e_s = self.language.encode_t(&input.tokens, train)?;
         let e_s = drop_t(&self.sentence_dropout, &e_s, train)?;
         let e = self.vision.encode_t(&input.images, &e_s, train)?;
         let e = drop_t(&self.embedding_dropout, &e, train)?;
         let h = self.shared.forward(&e)?.relu()?;
-        let h = drop_t(&self.dropout, &h, train)?;
+        drop_t(&self.dropout, &h, train)
+    }
+
+    /// DMP parameters only (no rollout). `train` turns dropout on (training and MC passes),
+    /// every mask drawn from the model's seeded stream (see [`Mpn::reseed`]).
+    pub fn params_t(&self, input: &MpnInput, train: bool) -> Result<(Tensor, Tensor)> {
+        let b = input.images.dims().first().copied().unwrap_or(0);
+        let h = self.hidden_t(input, train)?;
+        let train = train.then_some(&self.rng);
         let weights =
             (self
                 .weights_head
@@ -390,6 +403,12 @@ impl Mpn {
                 * self.cfg.weight_scale)?;
         let goal = self.goal_head.forward_t(&h, train)?;
         Ok((weights, goal))
+    }
+
+    /// The goal head only (what MC-dropout sampling needs; the weights head is skipped).
+    pub fn goal_t(&self, input: &MpnInput, train: bool) -> Result<Tensor> {
+        let h = self.hidden_t(input, train)?;
+        self.goal_head.forward_t(&h, train.then_some(&self.rng))
     }
 
     /// Full forward pass: parameters and the rolled-out trajectory.
