@@ -54,7 +54,7 @@ impl DropoutRng {
     fn mask(&self, n: usize, keep: f32) -> Result<Vec<f32>> {
         let mut streams = self.0.lock().map_err(|_| Error::Poisoned)?;
         let g = streams.len();
-        if n % g != 0 {
+        if !n.is_multiple_of(g) {
             return Err(Error::Groups {
                 elements: n,
                 groups: g,
