@@ -84,3 +84,43 @@ fn shipped_checkpoint_reproduces_its_recorded_success_rates() {
         "auroc_invalid {auroc} vs recorded {e}"
     );
 }
+
+/// An observation's MC-dropout masks depend on it alone: not on the other observations of
+/// the call, nor on its position among them. (The samples agree to float rounding: matrix
+/// products of different batch sizes round differently in the last bits.)
+#[test]
+fn mc_samples_do_not_depend_on_the_batch() {
+    use mpn_eval::Observation;
+    use mpn_sim::{render, sample_scene, SceneSpec};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/checkpoints/mpn");
+    let policy = MpnPolicy::load(&dir).unwrap();
+    let cam = policy.camera();
+    let scenes: Vec<_> = (0..3u64)
+        .map(|s| sample_scene(s, &SceneSpec::default()).unwrap())
+        .collect();
+    let images: Vec<Vec<u8>> = scenes.iter().map(|s| render(s, &cam).into_raw()).collect();
+    let obs: Vec<Observation<'_>> = scenes
+        .iter()
+        .zip(&images)
+        .map(|(s, i)| Observation {
+            image: i,
+            sentence: "put the cube in the red bowl",
+            start_joints: s.start_joints,
+        })
+        .collect();
+    let all = policy.sample_goals(&obs, 7).unwrap();
+    let last = policy.sample_goals(&obs[2..], 7).unwrap();
+    let reversed = policy
+        .sample_goals(&[obs[2].clone(), obs[0].clone()], 7)
+        .unwrap();
+    let close = |a: &[[f32; 7]], b: &[[f32; 7]]| {
+        a.iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .all(|(x, y)| (x - y).abs() <= 1e-5 * x.abs().max(1.0))
+    };
+    assert!(close(&all[2], &last[0]));
+    assert!(close(&all[2], &reversed[0]));
+    assert!(close(&all[0], &reversed[1]));
+    assert_ne!(all[0][0], all[0][1], "passes differ");
+}

@@ -48,7 +48,8 @@ use rayon::prelude::*;
 
 use crate::policy::{Observation, Policy};
 use crate::records::{
-    summarize_condition, ConditionMap, EpisodeRecord, EvalReport, Timing, UncertaintyReport,
+    summarize_condition, ConditionMap, EpisodeRecord, EvalReport, SceneSpread, Timing,
+    UncertaintyReport,
 };
 use crate::scenario::{
     scenario, uncertainty_scenario_in, EvalCondition, Scenario, UncertaintyScenario,
@@ -85,6 +86,13 @@ pub struct EvalOptions {
     pub batch_size: usize,
     /// The scripted demonstrator used to reject unsolvable scenes (the data's demo config).
     pub demo: DemoConfig,
+    /// Part `(I, N)` of a sharded evaluation: of every condition's batches of
+    /// `batch_size` scenarios (and of the uncertainty test's batches), only those whose
+    /// batch number is `I` mod `N` run. Each part's report keeps its records
+    /// ([`EvalReport::shard`], per-scene spreads), and [`crate::merge_reports`] of all `N`
+    /// parts equals the unsharded report (same `batch_size` and thread count; timings
+    /// aside): every batch is evaluated exactly as in the unsharded run.
+    pub shard: Option<(usize, usize)>,
     /// Seed domain of the uncertainty scenes ([`mpn_data::seeds::TAG_UNCERTAINTY`] for
     /// evaluation, [`mpn_data::seeds::TAG_CALIBRATION`] for calibrating a threshold).
     pub uncertainty_tag: u8,
@@ -108,6 +116,7 @@ impl Default for EvalOptions {
             batch_size: 64,
             demo: DemoConfig::default(),
             uncertainty_tag: mpn_data::seeds::TAG_UNCERTAINTY,
+            shard: None,
             keep_episodes: true,
         }
     }
@@ -131,6 +140,11 @@ impl EvalOptions {
         }
         if self.batch_size == 0 {
             return bad("batch_size", "must be at least 1".into());
+        }
+        if let Some((i, n)) = self.shard {
+            if n == 0 || i >= n {
+                return bad("shard", format!("part {i}/{n}: need 0 <= I < N"));
+            }
         }
         if self.camera.width == 0 || self.camera.height == 0 {
             return bad("camera", "image size must be at least 1 × 1".into());
@@ -196,9 +210,16 @@ fn run_condition<P: Policy + ?Sized>(
     let n = opts.episodes;
     let mut out = Vec::with_capacity(n);
     let mut start = 0;
+    let mut number = 0;
     while start < n {
         stop_point(bar)?;
         let end = (start + opts.batch_size).min(n);
+        let mine = opts.shard.is_none_or(|(i, parts)| number % parts == i);
+        number += 1;
+        if !mine {
+            start = end;
+            continue;
+        }
         let t = Instant::now();
         let batch: Vec<(Scenario, Vec<u8>)> = (start..end)
             .into_par_iter()
@@ -284,12 +305,20 @@ fn run_uncertainty<P: Policy + ?Sized>(
     let mut valid = Vec::with_capacity(m);
     let mut invalid = Vec::with_capacity(m);
     let mut non_finite = 0;
+    let mut per_scene = Vec::new();
     // Each scene gives two observations.
     let per_call = (opts.batch_size / 2).max(1);
     let mut start = 0;
+    let mut number = 0;
     while start < m {
         stop_point(bar)?;
         let end = (start + per_call).min(m);
+        let mine = opts.shard.is_none_or(|(i, parts)| number % parts == i);
+        number += 1;
+        if !mine {
+            start = end;
+            continue;
+        }
         let batch: Vec<(UncertaintyScenario, Vec<u8>)> = (start..end)
             .into_par_iter()
             .map(|i| {
@@ -332,6 +361,16 @@ fn run_uncertainty<P: Policy + ?Sized>(
                 invalid.push(spread);
             }
         }
+        if opts.shard.is_some() {
+            for (j, pair) in goals.chunks_exact(2).enumerate() {
+                let finite = |g: &[[f32; 7]]| Some(goal_spread(g)).filter(|v| v.is_finite());
+                per_scene.push(SceneSpread {
+                    index: (start + j) as u64,
+                    valid: finite(&pair[0]),
+                    invalid: finite(&pair[1]),
+                });
+            }
+        }
         bar.inc(obs.len() as u64);
         start = end;
     }
@@ -345,6 +384,7 @@ fn run_uncertainty<P: Policy + ?Sized>(
         non_finite,
         valid_goal_std: valid,
         invalid_goal_std: invalid,
+        per_scene,
     })
 }
 
@@ -392,6 +432,7 @@ pub fn evaluate<P: Policy + ?Sized>(
         wall_s: t0.elapsed().as_secs_f64(),
         eval_version: EVAL_VERSION,
         camera: opts.camera.clone(),
+        shard: opts.shard.map(|(i, n)| [i, n]),
         timing: Timing {
             scenes_s: ph.scenes,
             policy_s: ph.policy,

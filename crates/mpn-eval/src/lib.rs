@@ -14,6 +14,7 @@ mod command;
 mod error;
 mod evaluate;
 pub mod figures;
+mod merge;
 pub mod plot;
 mod policy;
 mod reading;
@@ -34,6 +35,7 @@ pub use evaluate::{
 pub use figures::{
     annotated_scene, rollout_gif, scene_figure, trajectory_figure, SceneMarks, GIF_FRAMES,
 };
+pub use merge::merge_reports;
 pub use policy::{Action, Observation, Policy, WordCorrection};
 pub use reading::{
     near_feature_words, nearest_bowl_colors, parse_target, unknown_feature_words, NamedTarget,
@@ -41,7 +43,7 @@ pub use reading::{
 };
 pub use records::{
     failure_name, landed, summarize_condition, ConditionMap, ConditionReport, EpisodeRecord,
-    EvalReport, Timing, UncertaintyReport,
+    EvalReport, SceneSpread, Timing, UncertaintyReport,
 };
 pub use report::{write_report, ReportFiles};
 pub use scenario::{

@@ -213,6 +213,21 @@ pub struct UncertaintyReport {
     pub valid_goal_std: Vec<f64>,
     /// Per-scene spreads of the invalid commands.
     pub invalid_goal_std: Vec<f64>,
+    /// Sharded runs only: every scene's spreads by scene index (`null` where not finite),
+    /// what [`crate::merge_reports`] needs to rebuild the unsharded figures.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub per_scene: Vec<SceneSpread>,
+}
+
+/// One uncertainty scene's spreads (sharded runs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneSpread {
+    /// Scene index.
+    pub index: u64,
+    /// Spread of the valid command, `null` when not finite.
+    pub valid: Option<f64>,
+    /// Spread of the invalid command, `null` when not finite.
+    pub invalid: Option<f64>,
 }
 
 /// Wall-clock breakdown, seconds.
@@ -249,6 +264,10 @@ pub struct EvalReport {
     pub camera: CameraConfig,
     /// Time per phase.
     pub timing: Timing,
+    /// `[I, N]` for part I of a sharded evaluation ([`crate::EvalOptions::shard`]);
+    /// absent for a whole one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<[usize; 2]>,
     /// Per-episode records (empty unless [`EvalOptions::keep_episodes`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub episodes: Vec<EpisodeRecord>,

@@ -192,9 +192,11 @@ impl MpnPolicy {
 
     /// Goals of `passes` MC-dropout passes per observation ([`Policy::sample_goals`] with
     /// this crate's error type). The passes run batched: up to [`MC_ROWS`] rows per forward
-    /// pass, the observations stacked once per pass, and each pass draws its masks from a
-    /// stream of its own (seeded from the pass number), so the samples do not depend on how
-    /// the passes are batched, and the same observations always give the same samples.
+    /// pass, the observations stacked once per pass, and every (observation, pass) row draws
+    /// its masks from a stream of its own, seeded from the observation's content and the
+    /// pass number. So an observation's samples do not depend on the other observations of
+    /// the call, on its position among them or on how the passes are batched: sharded
+    /// evaluations merge to the unsharded result.
     pub fn mc_goals(
         &self,
         obs: &[Observation<'_>],
@@ -206,11 +208,14 @@ impl MpnPolicy {
         }
         let (input, _) = self.input(obs)?;
         let b = obs.len();
+        let keys: Vec<u64> = obs.iter().map(observation_key).collect();
         let per_call = (MC_ROWS / b).clamp(1, passes);
         let mut first = 0;
         while first < passes {
             let n = per_call.min(passes - first);
-            let seeds: Vec<u64> = (first..first + n).map(mc_pass_seed).collect();
+            let seeds: Vec<u64> = (first..first + n)
+                .flat_map(|k| keys.iter().map(move |&key| mc_seed(key, k)))
+                .collect();
             self.model.reseed_groups(&seeds);
             let rows: Vec<u32> = (0..n).flat_map(|_| 0..b as u32).collect();
             let rows = Tensor::from_vec(rows, n * b, &self.device)?;
@@ -232,9 +237,31 @@ impl MpnPolicy {
 /// Most stacked rows (observations × passes) per batched MC-dropout forward pass.
 pub const MC_ROWS: usize = 256;
 
-/// The dropout stream seed of MC pass `k`.
-fn mc_pass_seed(k: usize) -> u64 {
-    0x4D43_5F44_524F_5055u64.wrapping_add((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+/// A 64-bit digest of an observation (image, sentence, start configuration): FNV-1a, fixed
+/// across platforms and runs.
+fn observation_key(o: &Observation<'_>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    eat(o.image);
+    eat(&[0xff]);
+    eat(o.sentence.as_bytes());
+    for q in o.start_joints {
+        eat(&q.to_le_bytes());
+    }
+    h
+}
+
+/// The dropout stream seed of MC pass `k` of the observation with digest `key`.
+fn mc_seed(key: u64, k: usize) -> u64 {
+    let z = key ^ 0x4D43_5F44_524F_5055 ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    // splitmix64 finalizer: nearby keys and pass numbers give unrelated streams.
+    let z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    let z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
 
 impl Policy for MpnPolicy {

@@ -624,3 +624,31 @@ fn oracle_throughput() {
     }
     assert!(r.wall_s < 180.0);
 }
+
+#[test]
+fn sharded_evaluations_merge_into_the_unsharded_report() {
+    let opts = small_opts(10);
+    let oracle = Oracle::new(&opts);
+    let whole = evaluate(&oracle, &opts, &hidden()).unwrap();
+    let parts: Vec<EvalReport> = [2, 0, 1]
+        .iter()
+        .map(|&i| {
+            let o = EvalOptions {
+                shard: Some((i, 3)),
+                ..opts.clone()
+            };
+            evaluate(&oracle, &o, &hidden()).unwrap()
+        })
+        .collect();
+    assert!(parts
+        .iter()
+        .all(|p| p.episodes.len() < whole.episodes.len()));
+    let merged = mpn_eval::merge_reports(&parts).unwrap();
+    assert_eq!(without_timings(&merged), without_timings(&whole));
+    // Incomplete or mixed parts are refused.
+    assert!(mpn_eval::merge_reports(&parts[..2]).is_err());
+    assert!(
+        mpn_eval::merge_reports(&[parts[0].clone(), parts[0].clone(), parts[1].clone()]).is_err()
+    );
+    assert!(mpn_eval::merge_reports(&[whole]).is_err());
+}
