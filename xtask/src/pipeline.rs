@@ -29,7 +29,7 @@ Examples:
 #[command(after_long_help = AFTER_HELP)]
 pub struct Args {
     /// Dataset, training and evaluation preset.
-    #[arg(long, default_value = "quick", value_parser = ["tiny", "quick", "paper"])]
+    #[arg(long, default_value = "quick", value_parser = ["tiny", "quick", "paper", "paper-original"])]
     pub preset: String,
     /// Evaluation episodes per condition (default: the preset's).
     #[arg(long)]
@@ -58,7 +58,7 @@ pub struct Args {
 fn eval_size(preset: &str) -> (usize, usize) {
     match preset {
         "tiny" => (20, 5),
-        "paper" => (500, 30),
+        "paper" | "paper-original" => (500, 30),
         _ => (200, 20),
     }
 }
@@ -88,7 +88,7 @@ pub fn run(args: Args) -> Result<()> {
     let data = args
         .data
         .clone()
-        .unwrap_or_else(|| root.join("data").join(p));
+        .unwrap_or_else(|| root.join("data").join(train::data_preset(p)));
     let run_dir = args
         .out
         .clone()
@@ -104,7 +104,12 @@ pub fn run(args: Args) -> Result<()> {
     };
 
     // 1. Data.
-    let mut argv: Vec<String> = vec!["--preset".into(), p.into(), "--out".into(), s(&data)];
+    let mut argv: Vec<String> = vec![
+        "--preset".into(),
+        train::data_preset(p).into(),
+        "--out".into(),
+        s(&data),
+    ];
     argv.extend(quiet.iter().cloned());
     eprintln!("== pipeline 1/3: gen-data {}", argv.join(" "));
     gen_data::run(parse::<gen_data::Args>("gen-data", &argv)?).context("pipeline: gen-data")?;

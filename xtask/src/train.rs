@@ -27,8 +27,9 @@ Examples:
 #[derive(clap::Args, Clone, Debug)]
 #[command(after_long_help = AFTER_HELP)]
 pub struct Args {
-    /// Hyperparameter preset (assets/configs/<preset>.toml) and dataset preset.
-    #[arg(long, default_value = "quick", value_parser = ["tiny", "quick", "paper"])]
+    /// Hyperparameter preset (assets/configs/<preset>.toml) and dataset preset
+    /// (`paper-original`, the paper's own design, trains on the `paper` data).
+    #[arg(long, default_value = "quick", value_parser = ["tiny", "quick", "paper", "paper-original"])]
     pub preset: String,
     /// A TOML config to use instead of the preset's file.
     #[arg(long)]
@@ -79,6 +80,14 @@ pub fn load_config(args: &Args) -> Result<RunConfig> {
     Ok(RunConfig::from_toml(&text, &path, &overrides)?)
 }
 
+/// The dataset preset a training preset trains on (`paper-original` uses the paper's data).
+pub fn data_preset(preset: &str) -> &str {
+    match preset {
+        "paper-original" => "paper",
+        p => p,
+    }
+}
+
 /// Generates the preset's dataset (seed 0) into `dir`, or resumes/verifies it there:
 /// generation skips complete, checksum-verified shards.
 pub fn ensure_dataset(preset: &str, dir: &Path, quiet: bool) -> Result<()> {
@@ -108,8 +117,9 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
     let data = match &args.data {
         Some(d) => d.clone(),
         None => {
-            let dir = workspace_root().join("data").join(&args.preset);
-            ensure_dataset(&args.preset, &dir, args.quiet)?;
+            let preset = data_preset(&args.preset);
+            let dir = workspace_root().join("data").join(preset);
+            ensure_dataset(preset, &dir, args.quiet)?;
             dir
         }
     };

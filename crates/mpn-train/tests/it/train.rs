@@ -459,3 +459,36 @@ fn the_toml_presets_use_the_encoder_presets() {
         );
     }
 }
+
+/// `paper-original.toml` is the paper's design: plain GloVe, no FiLM, no sentence or
+/// embedding dropout, no outlier exposure, no landing term; everything else as `paper`.
+#[test]
+fn the_paper_original_preset_is_the_paper_preset_without_our_additions() {
+    use mpn_train::vocab::Vectors;
+    let load = |name: &str| {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../assets/configs/{name}.toml"));
+        RunConfig::from_toml(&std::fs::read_to_string(&path).unwrap(), &path, &[]).unwrap()
+    };
+    let (ours, paper) = (load("paper"), load("paper-original"));
+    assert_eq!(paper.language.vectors, Vectors::Glove);
+    assert_eq!(paper.model.language.embedding_dim, 50);
+    assert!(!paper.model.vision.film);
+    assert_eq!(
+        (paper.model.sentence_dropout, paper.model.embedding_dropout),
+        (0.0, 0.0)
+    );
+    assert_eq!(
+        (
+            paper.train.invalid_per_batch,
+            paper.train.landing_loss_weight
+        ),
+        (0, 0.0)
+    );
+    // The rest is shared.
+    assert_eq!(paper.model.hidden, ours.model.hidden);
+    assert_eq!(paper.model.dmp, ours.model.dmp);
+    assert_eq!(paper.model.vision.channels, ours.model.vision.channels);
+    assert_eq!(paper.train.lr, ours.train.lr);
+    assert_eq!(paper.train.batch_size, ours.train.batch_size);
+}
