@@ -1,7 +1,8 @@
 //! Typo tolerance: a word that is not in the vocabulary but within a small edit distance of
 //! a vocabulary word is read as that word (`pinkk` → `pink`). A real word is never
 //! corrected, only unknown ones; ties between candidates at the same distance go to the
-//! caller's preferred words (the task's lexicon), then to the more frequent word.
+//! caller's preferred words in the order of their tiers (e.g. the task's feature words,
+//! then its other words), then to the more frequent word.
 //!
 //! Distance is the optimal-string-alignment edit distance (insertions, deletions,
 //! substitutions and adjacent transpositions, each 1; `strsim::osa_distance`): one edit for
@@ -29,7 +30,8 @@ pub struct Corrector {
     /// Vocabulary words by length (characters), each with its frequency rank.
     by_len: HashMap<usize, Vec<(usize, String)>>,
     known: HashSet<String>,
-    preferred: HashSet<String>,
+    /// Preference tier of a word (lower is preferred); words in no tier come last.
+    tiers: HashMap<String, usize>,
 }
 
 impl Corrector {
@@ -38,6 +40,18 @@ impl Corrector {
     pub fn new<I, P>(vocabulary: I, preferred: P) -> Self
     where
         I: IntoIterator<Item = String>,
+        P: IntoIterator<Item = String>,
+    {
+        Self::with_tiers(vocabulary, [preferred.into_iter().collect::<Vec<_>>()])
+    }
+
+    /// A corrector whose preferred words come in tiers: among candidates at the same
+    /// distance, a word of an earlier tier wins over one of a later tier, which wins over a
+    /// word in none.
+    pub fn with_tiers<I, T, P>(vocabulary: I, tiers: T) -> Self
+    where
+        I: IntoIterator<Item = String>,
+        T: IntoIterator<Item = P>,
         P: IntoIterator<Item = String>,
     {
         let mut c = Corrector::default();
@@ -49,7 +63,11 @@ impl Corrector {
                     .push((rank, w));
             }
         }
-        c.preferred = preferred.into_iter().collect();
+        for (tier, words) in tiers.into_iter().enumerate() {
+            for w in words {
+                c.tiers.entry(w).or_insert(tier);
+            }
+        }
         c
     }
 
@@ -69,14 +87,15 @@ impl Corrector {
             return None;
         }
         let max = if len >= LONG_WORD { 2 } else { 1 };
-        let mut best: Option<(usize, bool, usize, &str)> = None;
+        let mut best: Option<(usize, usize, usize, &str)> = None;
         for l in len.saturating_sub(max)..=len + max {
             for (rank, cand) in self.by_len.get(&l).into_iter().flatten() {
                 let d = strsim::osa_distance(word, cand);
                 if d > max {
                     continue;
                 }
-                let key = (d, !self.preferred.contains(cand), *rank, cand.as_str());
+                let tier = self.tiers.get(cand).copied().unwrap_or(usize::MAX);
+                let key = (d, tier, *rank, cand.as_str());
                 if best.is_none_or(|b| key < b) {
                     best = Some(key);
                 }
@@ -104,6 +123,19 @@ mod tests {
             vocab.iter().map(|s| s.to_string()),
             ["pink", "blue", "square", "sapphire", "red"].map(String::from),
         )
+    }
+
+    #[test]
+    fn an_earlier_tier_wins_a_tie() {
+        let vocab = ["and", "red", "end"].map(String::from);
+        let c = Corrector::with_tiers(vocab, [vec!["red".to_string()], vec!["and".to_string()]]);
+        assert_eq!(c.correct("rnd").as_deref(), Some("red"));
+        let c = Corrector::new(["and", "end"].map(String::from), Vec::<String>::new());
+        assert_eq!(
+            c.correct("rnd").as_deref(),
+            Some("and"),
+            "the more frequent word"
+        );
     }
 
     #[test]

@@ -105,6 +105,23 @@ impl LanguageSpec {
     }
 }
 
+/// The generator's colour, size and shape words.
+fn feature_words() -> Vec<String> {
+    use mpn_data::instruct::{color_words, shape_words, size_words};
+    use mpn_sim::{Color, Shape, Size};
+    let mut w: Vec<String> = Vec::new();
+    for c in Color::ALL {
+        w.extend(color_words(c).words().map(str::to_string));
+    }
+    for s in Size::ALL {
+        w.extend(size_words(s).words().map(str::to_string));
+    }
+    for s in Shape::ALL {
+        w.extend(shape_words(s).words().map(str::to_string));
+    }
+    w
+}
+
 /// The colours the grounded similarities are measured to: the bowls', in `Color::ALL` order.
 fn bowl_anchors() -> Vec<[u8; 3]> {
     mpn_sim::Color::ALL.iter().map(|c| c.rgb()).collect()
@@ -156,10 +173,14 @@ impl Language {
             }
         }
         let corrector = spec.correct_typos.then(|| {
-            let preferred = mpn_data::instruct::vocabulary()
+            // Ties go to bowl-feature words first (a typo in "the rde bowl" is more likely
+            // `red` than `and`), then to the generator's other words.
+            let features: Vec<String> = feature_words()
                 .into_iter()
-                .chain(lexicon.words().map(str::to_string));
-            Corrector::new(glove.words().iter().cloned(), preferred)
+                .chain(lexicon.words().map(str::to_string))
+                .collect();
+            let others: Vec<String> = mpn_data::instruct::vocabulary().into_iter().collect();
+            Corrector::with_tiers(glove.words().iter().cloned(), [features, others])
         });
         Ok(Self {
             glove,

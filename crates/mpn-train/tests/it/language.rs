@@ -53,6 +53,7 @@ fn typos_are_corrected_and_real_words_never_are() {
         ("smal", "small"),
         ("crimsn", "crimson"),
         ("bowll", "bowl"),
+        ("rnd", "red"),
     ] {
         let e = id(&format!("put it in the {typo} bowl"));
         assert_eq!(
