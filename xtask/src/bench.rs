@@ -22,7 +22,7 @@ use mpn_train::RunConfig;
 use rayon::prelude::*;
 
 use crate::device::DeviceArg;
-use crate::util::workspace_root;
+use crate::util::{create_parent, print_line, workspace_root};
 
 /// Arguments of `bench`.
 #[derive(clap::Args)]
@@ -210,10 +210,11 @@ pub fn run(a: Args) -> Result<()> {
         "eval_episodes_per_s": eval_episodes_per_s,
         "threads": threads,
     });
-    println!("{out}");
+    print_line(&out.to_string());
     if let Some(path) = a.json {
-        std::fs::write(&path, format!("{out}\n"))
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        create_parent(&path, "--json")?;
+        mpn_data::atomic::write_atomic(&path, format!("{out}\n").as_bytes())
+            .with_context(|| format!("--json: cannot write {}", path.display()))?;
     }
     Ok(())
 }

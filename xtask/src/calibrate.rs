@@ -9,7 +9,7 @@ use mpn_train::calibration::{calibrate, save, Calibration};
 
 use crate::device::DeviceArg;
 use crate::eval::{load_policy, resolve_checkpoint};
-use crate::util::set_threads;
+use crate::util::{parse_seed, print_line, set_threads};
 
 const AFTER_HELP: &str = "\
 Calibration scenes have their own seed domain: they never meet training, validation or
@@ -35,8 +35,8 @@ pub struct Args {
     /// MC-dropout passes per command.
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(2..))]
     pub mc_samples: u64,
-    /// Seed of the calibration scenes (use the training dataset's).
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the calibration scenes (0…2^64−1; use the training dataset's).
+    #[arg(long, default_value_t = 0, value_parser = parse_seed, allow_negative_numbers = true)]
     pub seed: u64,
     /// Worker threads (default: all cores).
     #[arg(long)]
@@ -89,6 +89,6 @@ pub fn run(args: Args) -> Result<()> {
         args.seed,
         args.device,
     )?;
-    println!("{}", serde_json::to_string(&c)?);
+    print_line(&serde_json::to_string(&c)?);
     Ok(())
 }

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use mpn_data::{generate, merge, DataPreset, GenOptions, GenReport};
 
-use crate::util::Bar;
+use crate::util::{parse_seed, Bar};
 
 const AFTER_HELP: &str = "\
 Presets (train + validation episodes, image size, episodes per shard):
@@ -48,8 +48,8 @@ pub struct Args {
     /// resolution ablation; train a model whose `model.vision.image_*` match).
     #[arg(long, value_name = "PIXELS", value_parser = clap::value_parser!(u32).range(8..=512))]
     image_size: Option<u32>,
-    /// Dataset seed.
-    #[arg(long, default_value_t = 0)]
+    /// Dataset seed (0…2^64−1).
+    #[arg(long, default_value_t = 0, value_parser = parse_seed, allow_negative_numbers = true)]
     seed: u64,
     /// Generate only part I of N: the shards k with k % N == I. Each part writes its
     /// shards and shard records; the part that completes the set writes the manifest.

@@ -155,11 +155,11 @@ pub fn run(args: Args) -> Result<()> {
     eprintln!("== pipeline 3/3: eval {}", argv.join(" "));
     let written =
         eval_checkpoint(&parse::<eval::Args>("eval", &argv)?).context("pipeline: eval")?;
-    println!(
+    crate::util::print_line(&format!(
         "pipeline done: report {} (JSON {})",
         written.markdown.display(),
         written.json.display()
-    );
+    ));
     Ok(())
 }
 

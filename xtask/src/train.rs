@@ -175,7 +175,7 @@ pub fn run_train(args: Args) -> Result<PathBuf> {
             }
         }
     }
-    println!("{}", serde_json::to_string(&summary)?);
+    crate::util::print_line(&serde_json::to_string(&summary)?);
     if let Some(why) = &summary.stopped_early {
         eprintln!("stopped early: {why}");
     }

@@ -1,5 +1,6 @@
-//! What every subcommand shares: the workspace root, the worker-thread setting and the
-//! progress bar (an `indicatif` bar behind the libraries' `Progress` trait).
+//! What every subcommand shares: the workspace root, the worker-thread setting, the seed
+//! parser, stdout that survives a closed pipe, and the progress bar (an `indicatif` bar
+//! behind the libraries' `Progress` trait).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -47,6 +48,33 @@ pub fn set_threads(threads: Option<usize>) -> Result<()> {
         let _ = rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build_global();
+    }
+    Ok(())
+}
+
+/// The value parser of every seed argument: a whole number 0…2^64−1. Declare the argument
+/// with `allow_negative_numbers = true` too, so `--seed -1` reaches this parser instead of
+/// being read as an unknown flag.
+pub fn parse_seed(s: &str) -> std::result::Result<u64, String> {
+    s.trim().parse::<u64>().map_err(|_| {
+        format!(
+            "`{s}` is not a seed: seeds are whole numbers 0…2^64−1 (0 to {})",
+            u64::MAX
+        )
+    })
+}
+
+/// Creates the folder `file` is about to be written into (the atomic write's temporary
+/// file lives beside it), with an error naming `flag` and the folder.
+pub fn create_parent(file: &Path, flag: &str) -> Result<()> {
+    if let Some(parent) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| {
+            anyhow::anyhow!(
+                "{flag} {}: cannot create the folder {}: {e}",
+                file.display(),
+                parent.display()
+            )
+        })?;
     }
     Ok(())
 }
@@ -140,7 +168,17 @@ impl Progress for Bar {
 
 #[cfg(test)]
 mod tests {
-    use super::rate;
+    use super::{parse_seed, rate};
+
+    #[test]
+    fn seeds_are_u64() {
+        assert_eq!(parse_seed("7"), Ok(7));
+        assert_eq!(parse_seed("18446744073709551615"), Ok(u64::MAX));
+        for bad in ["-1", "18446744073709551616", "1.5", "seven", ""] {
+            let e = parse_seed(bad).unwrap_err();
+            assert!(e.contains("0…2^64−1"), "{e}");
+        }
+    }
 
     #[test]
     fn rates_print_with_few_digits() {
