@@ -6,11 +6,14 @@ use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
 use anyhow::{bail, Context, Result};
-use mpn_eval::{evaluate, write_report, EvalCondition, EvalOptions, EvalReport};
+use mpn_eval::{
+    evaluate, failure_gifs, write_report_with, EvalCondition, EvalOptions, EvalReport,
+    FailureGifOptions,
+};
 use mpn_train::MpnPolicy;
 
 use crate::device::DeviceArg;
-use crate::util::{set_threads, workspace_root, Bar};
+use crate::util::{create_parent, parse_seed, print_line, set_threads, workspace_root, Bar};
 
 const AFTER_HELP: &str = "\
 Conditions (500 fresh scenes each by default; seeds never meet the training data's):
@@ -26,7 +29,10 @@ bowl kind, --mc-samples stochastic passes; AUROC of the goal spread for invalid 
 Checkpoint (when --checkpoint is absent): assets/checkpoints/mpn if it exists, else the newest
 runs/*/ holding model.safetensors (its best/ when present).
 Outputs: --report DIR (default <checkpoint>/eval, or runs/eval-<name> for assets/ checkpoints)
-gets report.md and PNGs; --json FILE (default <report>/eval.json). Schema: docs/evaluation.md.
+gets report.md, PNGs and failures/<condition>-<index>.gif, an animation of each of the first
+--failure-gifs failed episodes (at most 3 per condition), listed in report.md and in the JSON's
+`failure_gifs`; --json FILE (default <report>/eval.json). Schema: docs/evaluation.md.
+Every episode replays on its own: `cargo xtask run --condition C --index I --seed S`.
 
 Examples:
   cargo xtask eval
@@ -43,9 +49,9 @@ pub struct Args {
     /// Scenarios per condition.
     #[arg(long, default_value_t = 500)]
     pub episodes: usize,
-    /// Evaluation seed (any u64; use the training dataset's seed, 0 by default, so that no
+    /// Evaluation seed (0…2^64−1; use the training dataset's seed, 0 by default, so that no
     /// evaluation scene can be a training scene).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = parse_seed, allow_negative_numbers = true)]
     pub seed: u64,
     /// Stochastic forward passes per uncertainty command (0 skips the uncertainty test).
     #[arg(long, default_value_t = 30)]
@@ -63,6 +69,10 @@ pub struct Args {
     /// Write report.md and the figures into this directory.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Animate at most this many failed episodes into <report>/failures/ (at most 3 per
+    /// condition; 0: none).
+    #[arg(long, default_value_t = FailureGifOptions::default().total)]
+    pub failure_gifs: usize,
     /// Observations per policy call.
     #[arg(long, default_value_t = 64)]
     pub batch_size: usize,
@@ -77,7 +87,8 @@ pub struct Args {
     pub device: DeviceArg,
 }
 
-fn parse_condition(s: &str) -> std::result::Result<EvalCondition, String> {
+/// The value parser of condition arguments (`eval --conditions`, `run --condition`).
+pub(crate) fn parse_condition(s: &str) -> std::result::Result<EvalCondition, String> {
     s.trim()
         .parse()
         .map_err(|e: mpn_eval::EvalError| e.to_string())
@@ -183,17 +194,17 @@ pub(crate) struct Written {
 
 /// Prints the short result table.
 pub(crate) fn print_table(r: &EvalReport) {
-    println!(
+    print_line(&format!(
         "{:<14} {:>8} {:>8} {:>17}   target error mean/median/p95 (cm)",
         "condition", "episodes", "success", "95 % CI"
-    );
+    ));
     for (c, cr) in &r.conditions.0 {
         let err = cr
             .target_error_cm
             .as_ref()
             .map(|t| format!("{:.2} / {:.2} / {:.2}", t.mean, t.median, t.p95))
             .unwrap_or_else(|| "–".into());
-        println!(
+        print_line(&format!(
             "{:<14} {:>8} {:>7.1}% {:>17}   {err}",
             c.name(),
             cr.episodes,
@@ -203,24 +214,24 @@ pub(crate) fn print_table(r: &EvalReport) {
                 100.0 * cr.wilson95[0],
                 100.0 * cr.wilson95[1]
             ),
-        );
+        ));
     }
     let u = &r.uncertainty;
     let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "–".into());
     if u.scenes > 0 {
-        println!(
+        print_line(&format!(
             "uncertainty: {} scenes × {} passes: goal spread valid {} rad, invalid {} rad, AUROC {}",
             u.scenes,
             u.mc_samples,
             f(u.valid_goal_std_mean),
             f(u.invalid_goal_std_mean),
             f(u.auroc_invalid)
-        );
+        ));
     }
-    println!(
+    print_line(&format!(
         "wall time {:.1} s ({:.1} episodes/s)",
         r.wall_s, r.timing.episodes_per_s
-    );
+    ));
 }
 
 /// Evaluates the checkpoint `args` name (or the default one) and writes the reports.
@@ -261,17 +272,37 @@ pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
     let report = evaluate(&policy, &opts, &bar)
         .with_context(|| format!("evaluating {}", checkpoint.display()))?;
     bar.finish();
-    if let Some(parent) = json.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)
-            .with_context(|| format!("cannot create {}", parent.display()))?;
+    let gif_opts = FailureGifOptions {
+        total: args.failure_gifs,
+        demo: opts.demo.clone(),
+        ..FailureGifOptions::default()
+    };
+    let gifs = failure_gifs(&policy, &report, &report_dir, &gif_opts).with_context(|| {
+        format!(
+            "cannot animate the failed episodes into {}",
+            report_dir.join(mpn_eval::figures::FAILURES_DIR).display()
+        )
+    })?;
+    create_parent(&json, "--json")?;
+    // The report's JSON plus the animations (paths relative to the report directory).
+    let mut value = serde_json::to_value(&report)?;
+    if let Some(map) = value.as_object_mut() {
+        map.insert("failure_gifs".into(), serde_json::to_value(&gifs)?);
     }
-    let text = serde_json::to_string_pretty(&report)?;
+    let text = serde_json::to_string_pretty(&value)?;
     mpn_data::atomic::write_atomic(&json, text.as_bytes())?;
-    let files = write_report(&report, &report_dir)
+    let files = write_report_with(&report, &report_dir, &gifs)
         .with_context(|| format!("cannot write the report into {}", report_dir.display()))?;
     print_table(&report);
-    println!("json:   {}", json.display());
-    println!("report: {}", files.markdown.display());
+    print_line(&format!("json:   {}", json.display()));
+    print_line(&format!("report: {}", files.markdown.display()));
+    if !gifs.is_empty() {
+        print_line(&format!(
+            "failed episodes animated: {} in {}",
+            gifs.len(),
+            report_dir.join(mpn_eval::figures::FAILURES_DIR).display()
+        ));
+    }
     Ok(Written {
         json,
         markdown: files.markdown,

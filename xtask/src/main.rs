@@ -124,3 +124,87 @@ fn run() -> anyhow::Result<()> {
         Cmd::Bench(args) => bench::run(args),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::Cli;
+
+    /// The words of a shell command line: whitespace-separated, double quotes grouping,
+    /// a `#` outside quotes starting a comment.
+    fn shell_words(line: &str) -> Vec<String> {
+        let (mut words, mut word, mut quoted, mut any) = (Vec::new(), String::new(), false, false);
+        for c in line.chars() {
+            match c {
+                '"' => (quoted, any) = (!quoted, true),
+                '#' if !quoted => break,
+                c if c.is_whitespace() && !quoted => {
+                    if any {
+                        words.push(std::mem::take(&mut word));
+                    }
+                    any = false;
+                }
+                c => {
+                    word.push(c);
+                    any = true;
+                }
+            }
+        }
+        if any {
+            words.push(word);
+        }
+        words
+    }
+
+    /// Every `cargo xtask …` example in the README, the docs and the subcommands' help
+    /// parses with today's flags (`--help` lines only need to name real subcommands).
+    #[test]
+    fn documented_commands_parse() {
+        let docs = [
+            ("README.md", include_str!("../../README.md")),
+            (
+                "docs/evaluation.md",
+                include_str!("../../docs/evaluation.md"),
+            ),
+        ];
+        let mut n = 0;
+        for (file, text) in docs {
+            for line in text.lines() {
+                let Some(at) = line.find("cargo xtask ") else {
+                    continue;
+                };
+                let words = shell_words(&line[at + "cargo xtask ".len()..]);
+                // Prose mentions (`cargo xtask train`) end in a backtick, synopses hold
+                // `[--flag VALUE]`: neither is a command to type.
+                let synopsis = words.iter().any(|w| w.starts_with('['));
+                if words.is_empty() || line[at..].contains('`') || synopsis {
+                    continue;
+                }
+                let argv = std::iter::once("cargo xtask".to_string()).chain(words);
+                match Cli::try_parse_from(argv) {
+                    Ok(_) => n += 1,
+                    Err(e) if e.kind() == clap::error::ErrorKind::DisplayHelp => n += 1,
+                    Err(e) => panic!("{file}: `{line}` does not parse: {e}"),
+                }
+            }
+        }
+        assert!(n >= 8, "only {n} documented commands found");
+    }
+
+    #[test]
+    fn shell_words_group_quotes() {
+        assert_eq!(
+            shell_words(r#"run --seed 7 --sentence "put it in" --out o/  # note"#),
+            [
+                "run",
+                "--seed",
+                "7",
+                "--sentence",
+                "put it in",
+                "--out",
+                "o/"
+            ]
+        );
+    }
+}

@@ -32,7 +32,8 @@ pub use evaluate::{
     EVAL_VERSION,
 };
 pub use figures::{
-    annotated_scene, rollout_gif, scene_figure, trajectory_figure, SceneMarks, GIF_FRAMES,
+    annotated_scene, failure_gifs, rollout_gif, scene_figure, trajectory_figure, FailureGif,
+    FailureGifOptions, SceneMarks, GIF_FRAMES,
 };
 pub use policy::{Action, Observation, Policy, WordCorrection};
 pub use reading::{
@@ -43,7 +44,7 @@ pub use records::{
     failure_name, landed, summarize_condition, ConditionMap, ConditionReport, EpisodeRecord,
     EvalReport, Timing, UncertaintyReport,
 };
-pub use report::{write_report, ReportFiles};
+pub use report::{write_report, write_report_with, ReportFiles};
 pub use scenario::{
     scenario, uncertainty_scenario, uncertainty_scenario_in, EvalCondition, Scenario,
     UncertaintyScenario, MAX_SCENARIO_ATTEMPTS,

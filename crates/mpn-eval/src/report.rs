@@ -3,11 +3,10 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use mpn_sim::sample_scene;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::figures::{annotated_scene, blit, label_bowls, resized, SceneMarks};
+use crate::figures::{outcome_text, scene_panels, FailureGif};
 use crate::plot::render_png;
 use crate::records::{EpisodeRecord, EvalReport};
 use crate::scenario::EvalCondition;
@@ -19,9 +18,6 @@ const PAPER: [(EvalCondition, f64); 3] = [
     (EvalCondition::Size, 0.960),
     (EvalCondition::Shape, 0.790),
 ];
-
-/// Scene panels in `scenes.png`.
-const SCENE_PANELS: usize = 4;
 
 /// The files [`write_report`] wrote.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -37,6 +33,9 @@ pub struct ReportFiles {
     /// `scenes.png`: rendered scenes with target and landing marked (when the report
     /// holds episode records).
     pub scenes: Option<PathBuf>,
+    /// Animations of failed episodes ([`crate::figures::failure_gifs`]) the report lists,
+    /// in report order (empty from [`write_report`]).
+    pub failure_gifs: Vec<PathBuf>,
 }
 
 fn err(e: impl std::fmt::Display) -> String {
@@ -56,6 +55,16 @@ fn cm(x: Option<f64>) -> String {
 /// few recorded episodes (the first failure of each condition, then the first episodes),
 /// so they need [`crate::EvalOptions::keep_episodes`].
 pub fn write_report(report: &EvalReport, dir: &Path) -> Result<ReportFiles> {
+    write_report_with(report, dir, &[])
+}
+
+/// [`write_report`], with `report.md` also listing `gifs` (animations of failed episodes
+/// already written into `dir` by [`crate::figures::failure_gifs`]) and how to replay each.
+pub fn write_report_with(
+    report: &EvalReport,
+    dir: &Path,
+    gifs: &[FailureGif],
+) -> Result<ReportFiles> {
     std::fs::create_dir_all(dir).map_err(|e| EvalError::io(dir, e))?;
     let files = ReportFiles {
         markdown: dir.join("report.md"),
@@ -69,6 +78,7 @@ pub fn write_report(report: &EvalReport, dir: &Path) -> Result<ReportFiles> {
             || !report.uncertainty.invalid_goal_std.is_empty())
         .then(|| dir.join("uncertainty.png")),
         scenes: (!report.episodes.is_empty()).then(|| dir.join("scenes.png")),
+        failure_gifs: gifs.iter().map(|g| dir.join(&g.file)).collect(),
     };
     success_plot(report, &files.success)?;
     if let Some(p) = &files.target_error {
@@ -82,12 +92,22 @@ pub fn write_report(report: &EvalReport, dir: &Path) -> Result<ReportFiles> {
     } else {
         Vec::new()
     };
-    let md = markdown(report, &files, &panels);
+    let md = markdown(report, &files, &panels, gifs);
     mpn_data::atomic::write_atomic(&files.markdown, md.as_bytes())?;
     Ok(files)
 }
 
-fn markdown(r: &EvalReport, files: &ReportFiles, panels: &[&EpisodeRecord]) -> String {
+/// The command line that replays episode `index` of `condition` at evaluation seed `seed`.
+fn replay_command(condition: EvalCondition, index: u64, seed: u64) -> String {
+    format!("cargo xtask run --condition {condition} --index {index} --seed {seed}")
+}
+
+fn markdown(
+    r: &EvalReport,
+    files: &ReportFiles,
+    panels: &[&EpisodeRecord],
+    gifs: &[FailureGif],
+) -> String {
     let mut s = String::new();
     let name = |p: &Path| {
         p.file_name()
@@ -190,38 +210,45 @@ fn markdown(r: &EvalReport, files: &ReportFiles, panels: &[&EpisodeRecord]) -> S
     if let Some(p) = &files.scenes {
         let _ = writeln!(
             s,
-            "![scenes]({})\n\nGreen ring: target; black cross: where the cube came to rest. Panels:\n",
+            "![scenes]({})\n\nWhite ring between black outlines: the target bowl; cross: where \
+             the cube came to rest; numbers: bowl indices. Panels:\n",
             name(p)
         );
         for e in panels {
             let _ = writeln!(
                 s,
-                "- {} #{} (scene seed {}): \"{}\" — {}",
+                "- {} #{} (scene seed {}): \"{}\" — {} (`{}`)",
                 e.condition,
                 e.index,
                 e.scene_seed,
                 e.sentence,
-                outcome_text(e)
+                outcome_text(e),
+                replay_command(e.condition, e.index, r.seed)
+            );
+        }
+        s.push('\n');
+    }
+    if !gifs.is_empty() {
+        s.push_str(
+            "## Failed episodes, animated\n\nEach animation replays the episode's scenario with the \
+             policy, seen from the scene camera; the command line after it replays it again.\n\n",
+        );
+        for g in gifs {
+            let _ = writeln!(
+                s,
+                "- [{} #{}]({}) (scene seed {}): \"{}\" — {} (`{}`)",
+                g.condition,
+                g.index,
+                g.file,
+                g.scene_seed,
+                g.sentence,
+                g.replayed,
+                replay_command(g.condition, g.index, r.seed)
             );
         }
         s.push('\n');
     }
     s
-}
-
-fn outcome_text(e: &EpisodeRecord) -> String {
-    let err = e
-        .target_error_cm
-        .map(|v| format!(", {v:.1} cm from the target centre"))
-        .unwrap_or_default();
-    if e.success {
-        format!("success{err}")
-    } else {
-        format!(
-            "{}{err}",
-            e.failure.as_deref().unwrap_or("failure").replace('_', " ")
-        )
-    }
 }
 
 fn success_plot(r: &EvalReport, path: &Path) -> Result<()> {
@@ -451,79 +478,4 @@ fn spread_histogram(r: &EvalReport, path: &Path) -> Result<()> {
             .map_err(err)?;
         Ok(())
     })
-}
-
-/// The recorded episodes shown in `scenes.png`: the first failure of each condition, then
-/// the first episodes of each condition, up to [`SCENE_PANELS`].
-fn pick_panels(r: &EvalReport) -> Vec<&EpisodeRecord> {
-    let mut out: Vec<&EpisodeRecord> = Vec::new();
-    for pass in 0..2 {
-        for (c, _) in &r.conditions.0 {
-            if out.len() == SCENE_PANELS {
-                return out;
-            }
-            let pick = r
-                .episodes
-                .iter()
-                .find(|e| e.condition == *c && (pass == 1 || !e.success) && !out.contains(e));
-            if let Some(e) = pick {
-                out.push(e);
-            }
-        }
-    }
-    for e in &r.episodes {
-        if out.len() == SCENE_PANELS {
-            break;
-        }
-        if !out.contains(&e) {
-            out.push(e);
-        }
-    }
-    out
-}
-
-fn scene_panels<'a>(r: &'a EvalReport, path: &Path) -> Result<Vec<&'a EpisodeRecord>> {
-    let panels = pick_panels(r);
-    let size = 300u32;
-    let cam = resized(&r.camera, size);
-    let mut images = Vec::new();
-    for e in &panels {
-        let scene = sample_scene(e.scene_seed, &e.condition.scene_spec())?;
-        let marks = SceneMarks {
-            target: Some(e.target),
-            landing: e.landing,
-        };
-        images.push((scene.clone(), annotated_scene(&scene, &cam, &marks)));
-    }
-    let cols = panels.len().clamp(1, 2) as u32;
-    let rows = panels.len().div_ceil(2).max(1) as u32;
-    let cap = 44u32;
-    let (pw, ph) = (size + 10, size + cap);
-    render_png(path, (cols * pw, rows * ph), |root| {
-        for (k, (e, (scene, img))) in panels.iter().zip(&images).enumerate() {
-            let (cx, cy) = ((k as u32 % 2) * pw, (k as u32 / 2) * ph);
-            let origin = (cx as i32 + 5, cy as i32);
-            blit(&root, img, origin)?;
-            label_bowls(&root, scene, &cam, origin, 13)?;
-            let style = TextStyle::from(("sans-serif", 12).into_font()).color(&BLACK);
-            let mut sentence = e.sentence.clone();
-            if sentence.chars().count() > 50 {
-                sentence = sentence.chars().take(48).collect::<String>() + "…";
-            }
-            root.draw(&Text::new(
-                format!("{} #{}: {}", e.condition, e.index, sentence),
-                (origin.0, (cy + size + 4) as i32),
-                style.clone(),
-            ))
-            .map_err(err)?;
-            root.draw(&Text::new(
-                outcome_text(e),
-                (origin.0, (cy + size + 22) as i32),
-                style,
-            ))
-            .map_err(err)?;
-        }
-        Ok(())
-    })?;
-    Ok(panels)
 }

@@ -3,6 +3,7 @@
 
 use std::process::Command;
 
+mod cli;
 mod kill_resume;
 mod preemption;
 

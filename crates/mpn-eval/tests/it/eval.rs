@@ -565,10 +565,11 @@ fn typed_commands_run_hostile_ones_are_refused_and_figures_are_written() {
         &gif,
         &robot,
         &scene,
+        &mpn_eval::figures::resized(&big, 128),
         &out.trajectory,
         out.dt,
-        out.outcome.as_ref().unwrap(),
-        128,
+        &marks,
+        std::slice::from_ref(&sentence),
     )
     .unwrap();
     let frames = {

@@ -1,2 +1,3 @@
 //! Integration tests of the public `mpn-eval` API.
 mod eval;
+mod figures;
