@@ -1,6 +1,6 @@
 //! The command line's papercuts, against the real binary and the shipped checkpoint:
 //! seed arguments, picture names and folders, closed pipes, `run --json`'s trajectory,
-//! replaying evaluation episodes.
+//! replaying evaluation episodes, and the README's examples.
 
 use std::path::Path;
 use std::process::{Output, Stdio};
@@ -276,4 +276,48 @@ fn evaluation_episodes_replay_and_failures_are_animated() {
             md.contains(&format!("--condition {c} --index {i} --seed 3")) || e["success"] == true
         );
     }
+}
+
+/// The README's quick-start `scene` and `run` lines work as printed, and the command of
+/// each `run` names a bowl its scene has.
+#[test]
+fn readme_examples_work() {
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let mut n = 0;
+    for line in readme.lines().map(str::trim) {
+        let Some(rest) = line.strip_prefix("cargo xtask ") else {
+            continue;
+        };
+        if !(rest.starts_with("scene ") || rest.starts_with("run ")) {
+            continue;
+        }
+        let rest = rest.split(" #").next().unwrap();
+        let mut args = Vec::new();
+        let mut quoted = rest.split('"');
+        for (k, part) in quoted.by_ref().enumerate() {
+            if k % 2 == 1 {
+                args.push(part.to_string());
+            } else {
+                args.extend(part.split_whitespace().map(str::to_string));
+            }
+        }
+        // Pictures go to a scratch folder, not the working directory.
+        for k in 0..args.len() {
+            if args[k] == "--out" {
+                args[k + 1] = tmp
+                    .path()
+                    .join(format!("{n}-{}", args[k + 1]))
+                    .display()
+                    .to_string();
+            }
+        }
+        let o = xtask().args(&args).output().unwrap();
+        let e = stderr(&o);
+        assert!(o.status.success(), "`{line}`: {e}");
+        assert!(!e.contains("no bowl in this scene fits"), "`{line}`: {e}");
+        n += 1;
+    }
+    assert!(n >= 2, "the README shows {n} scene/run examples");
 }
