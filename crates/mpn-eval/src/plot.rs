@@ -8,8 +8,10 @@ use std::sync::Once;
 use image::RgbImage;
 use plotters::prelude::*;
 
-use crate::figures::text::FONT_BYTES;
 use crate::{EvalError, Result};
+
+/// The font file every figure uses (`assets/fonts/DejaVuSans.ttf`).
+pub(crate) const FONT_BYTES: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
 
 static FONT: Once = Once::new();
 

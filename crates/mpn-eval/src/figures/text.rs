@@ -6,8 +6,7 @@ use std::sync::OnceLock;
 use ab_glyph::{point, Font, FontRef, PxScale, ScaleFont};
 use image::RgbImage;
 
-/// The font file every figure uses (`assets/fonts/DejaVuSans.ttf`).
-pub(crate) const FONT_BYTES: &[u8] = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
+use crate::plot::FONT_BYTES;
 
 /// The shipped font, parsed once. `None` only if the bundled file were corrupt (then
 /// figures are drawn without text rather than failing).
