@@ -277,12 +277,14 @@ pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
         demo: opts.demo.clone(),
         ..FailureGifOptions::default()
     };
-    let gifs = failure_gifs(&policy, &report, &report_dir, &gif_opts).with_context(|| {
-        format!(
-            "cannot animate the failed episodes into {}",
+    // The animations are extras: the evaluation's results are written without them.
+    let gifs = failure_gifs(&policy, &report, &report_dir, &gif_opts).unwrap_or_else(|e| {
+        eprintln!(
+            "warning: cannot animate the failed episodes into {}: {e}",
             report_dir.join(mpn_eval::figures::FAILURES_DIR).display()
-        )
-    })?;
+        );
+        Vec::new()
+    });
     create_parent(&json, "--json")?;
     // The report's JSON plus the animations (paths relative to the report directory).
     let mut value = serde_json::to_value(&report)?;
