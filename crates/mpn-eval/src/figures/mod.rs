@@ -19,3 +19,18 @@ pub(crate) use panels::{outcome_text, scene_panels};
 pub use rollout::{rollout_gif, GIF_FRAMES};
 pub use scene::{annotated_scene, resized, scene_figure, SceneMarks};
 pub use trajectory::trajectory_figure;
+
+/// Refuses a trajectory with no samples or a sample period that is not a positive number:
+/// there is nothing to `verb` ("plot", "animate").
+pub(crate) fn check_trajectory(trajectory: &[[f32; 7]], dt: f64, verb: &str) -> crate::Result<()> {
+    if trajectory.is_empty() || !(dt.is_finite() && dt > 0.0) {
+        return Err(crate::EvalError::InvalidArgument {
+            what: "trajectory",
+            message: format!(
+                "{} samples with dt = {dt}: nothing to {verb}",
+                trajectory.len()
+            ),
+        });
+    }
+    Ok(())
+}

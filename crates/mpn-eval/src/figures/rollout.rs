@@ -115,15 +115,7 @@ pub fn rollout_gif(
     caption: &[String],
 ) -> Result<()> {
     crate::plot::check_extension(path, "gif")?;
-    if trajectory.is_empty() || !(dt.is_finite() && dt > 0.0) {
-        return Err(EvalError::InvalidArgument {
-            what: "trajectory",
-            message: format!(
-                "{} samples with dt = {dt}: nothing to animate",
-                trajectory.len()
-            ),
-        });
-    }
+    super::check_trajectory(trajectory, dt, "animate")?;
     // A first run finds the length, a second renders evenly spaced frames of it (the
     // world is deterministic, so both runs see the same states).
     let steps = play(&mut World::new(robot, scene, dt)?, trajectory, |_, _| {});

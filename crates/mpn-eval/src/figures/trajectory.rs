@@ -7,7 +7,7 @@ use mpn_sim::RELEASE_THRESHOLD;
 use plotters::prelude::*;
 
 use crate::plot::render_png;
-use crate::{EvalError, Result};
+use crate::Result;
 
 /// Line colours of the six joints in trajectory plots.
 const JOINT_RGB: [(u8, u8, u8); 6] = [
@@ -34,15 +34,7 @@ pub fn trajectory_figure(
     title: &str,
 ) -> Result<()> {
     crate::plot::check_extension(path, "png")?;
-    if trajectory.is_empty() || !(dt.is_finite() && dt > 0.0) {
-        return Err(EvalError::InvalidArgument {
-            what: "trajectory",
-            message: format!(
-                "{} samples with dt = {dt}: nothing to plot",
-                trajectory.len()
-            ),
-        });
-    }
+    super::check_trajectory(trajectory, dt, "plot")?;
     let t_end = ((trajectory.len() - 1) as f64 * dt).max(dt);
     let finite = |v: f32| v.is_finite().then_some(v as f64);
     let joint_values = trajectory
