@@ -52,6 +52,7 @@ and once decided the outcome: ``success``, ``failure`` (reason or None), ``failu
 
 from __future__ import annotations
 
+import copy
 import string
 
 import gymnasium
@@ -111,6 +112,8 @@ class BinningEnv(gymnasium.Env):
         self.action_mode = action_mode
         self.condition = condition
         self.height, self.width = _image_size(image_size)
+        if not (1 <= self.height <= 2048 and 1 <= self.width <= 2048):
+            raise ValueError(f"invalid `image_size`: {image_size!r}; expected 1..=2048 pixels")
         self.dt = float(dt)
         self.max_steps = int(max_steps)
         self.render_mode = render_mode
@@ -209,7 +212,7 @@ class BinningEnv(gymnasium.Env):
             "target": episode.target,
         }
         self._done = False
-        return self._obs(episode.image(), episode.start_state()), dict(self._info)
+        return self._obs(episode.image(), episode.start_state()), copy.deepcopy(self._info)
 
     def step(self, action):
         """One step: a whole trajectory or one joint-position target (see the docs)."""
@@ -233,11 +236,11 @@ class BinningEnv(gymnasium.Env):
         if ended or ep.steps() >= self.max_steps:
             obs = self._obs(ep.live_image(), joints)
             return self._end(obs, ep.finish(), truncated=not ended)
-        return self._obs(ep.live_image(), joints), 0.0, False, False, dict(self._info)
+        return self._obs(ep.live_image(), joints), 0.0, False, False, copy.deepcopy(self._info)
 
     def _end(self, obs, outcome, truncated):
         self._done = True
-        info = {**self._info, **outcome}
+        info = {**copy.deepcopy(self._info), **outcome}
         reward = 1.0 if outcome["success"] else 0.0
         return obs, reward, not truncated, truncated, info
 

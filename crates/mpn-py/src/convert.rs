@@ -2,7 +2,7 @@
 //! dicts, actions, scenes and JSON.
 
 use mpn_eval::{Action, Observation};
-use mpn_sim::{Outcome, Scene, MAX_BOWLS};
+use mpn_sim::{Bowl, Outcome, Scene, MAX_BOWLS};
 use numpy::{AllowTypeChange, PyArray1, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -20,6 +20,15 @@ pub struct FloatArray {
 /// Reads `obj` as a float array (any numeric dtype or nested sequence); the error names
 /// `what`.
 pub fn float_array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<FloatArray> {
+    // numpy would drop the imaginary part with only a warning.
+    let kind = obj
+        .getattr_opt("dtype")?
+        .and_then(|d| d.getattr_opt("kind").ok().flatten());
+    if let Some(k) = kind.and_then(|k| k.extract::<String>().ok()) {
+        if k == "c" {
+            return Err(invalid(what, "expected a real array, got a complex one"));
+        }
+    }
     let arr: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|e| {
         invalid(
             what,
@@ -163,11 +172,9 @@ pub fn to_python<'py, T: serde::Serialize>(py: Python<'py>, v: &T) -> PyResult<B
     py.import("json")?.call_method1("loads", (text,))
 }
 
-/// A serde value from its plain-data form (dicts, lists, numbers, str).
-pub fn from_python<T: serde::de::DeserializeOwned>(
-    obj: &Bound<'_, PyAny>,
-    what: &str,
-) -> PyResult<T> {
+/// A serde value without floats (e.g. a bowl kind) from its plain-data form, through
+/// Python's `json` module.
+fn from_python<T: serde::de::DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<T> {
     let text: String = obj
         .py()
         .import("json")?
@@ -177,20 +184,60 @@ pub fn from_python<T: serde::de::DeserializeOwned>(
     serde_json::from_str(&text).map_err(|e| invalid(what, e))
 }
 
+fn item<'py>(obj: &Bound<'py, PyAny>, key: &str, what: &str) -> PyResult<Bound<'py, PyAny>> {
+    obj.get_item(key)
+        .map_err(|_| invalid(what, format!("missing `{key}`")))
+}
+
+fn number<'py, T>(obj: &Bound<'py, PyAny>, key: &str, what: &str) -> PyResult<T>
+where
+    T: for<'a> pyo3::FromPyObject<'a, 'py>,
+{
+    let v = item(obj, key, what)?;
+    v.extract()
+        .map_err(|_| invalid(what, format!("`{key}` must be a number of the right kind")))
+}
+
 /// A scene from its dict form (as `info["scene"]` gives it), checked so that nothing
-/// downstream can index out of bounds or meet a non-finite pose.
+/// downstream can index out of bounds or meet a non-finite pose. Floats are read as
+/// Python floats, so a scene survives the round trip bit for bit.
 pub fn scene_from_python(obj: &Bound<'_, PyAny>) -> PyResult<Scene> {
-    let scene: Scene = from_python(obj, "scene")?;
+    let what = "scene";
+    let mut bowls = Vec::new();
+    for b in item(obj, "bowls", what)?
+        .try_iter()
+        .map_err(|_| invalid(what, "`bowls` must be a list"))?
+    {
+        let b = b?;
+        bowls.push(Bowl {
+            kind: from_python(&item(&b, "kind", "scene.bowls")?, "scene.bowls.kind")?,
+            x: number(&b, "x", "scene.bowls")?,
+            y: number(&b, "y", "scene.bowls")?,
+            yaw: number(&b, "yaw", "scene.bowls")?,
+        });
+    }
+    let start: Vec<f64> = item(obj, "start_joints", what)?
+        .extract()
+        .map_err(|_| invalid(what, "`start_joints` must be 6 numbers"))?;
+    let start_joints: [f64; 6] = start
+        .try_into()
+        .map_err(|_| invalid(what, "`start_joints` must be 6 numbers"))?;
+    let scene = Scene {
+        bowls,
+        target: number(obj, "target", what)?,
+        start_joints,
+        seed: number(obj, "seed", what)?,
+    };
     let n = scene.bowls.len();
     if n == 0 || n > MAX_BOWLS {
         return Err(invalid(
-            "scene",
+            what,
             format!("{n} bowls, expected 1..={MAX_BOWLS}"),
         ));
     }
     if scene.target >= n {
         return Err(invalid(
-            "scene",
+            what,
             format!("target {} but the scene has {n} bowls", scene.target),
         ));
     }
@@ -201,10 +248,7 @@ pub fn scene_from_python(obj: &Bound<'_, PyAny>) -> PyResult<Scene> {
         .chain(scene.start_joints)
         .all(f64::is_finite);
     if !finite {
-        return Err(invalid(
-            "scene",
-            "bowl poses and start joints must be finite",
-        ));
+        return Err(invalid(what, "bowl poses and start joints must be finite"));
     }
     Ok(scene)
 }

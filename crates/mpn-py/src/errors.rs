@@ -144,3 +144,36 @@ pub fn guard<T>(f: impl FnOnce() -> pyo3::PyResult<T>) -> pyo3::PyResult<T> {
         ))),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pyo3::exceptions::PyFileNotFoundError;
+    use pyo3::Python;
+
+    #[test]
+    fn panics_become_runtime_errors_and_variants_keep_their_kind() {
+        Python::initialize();
+        Python::attach(|py| {
+            let e = guard(|| -> pyo3::PyResult<()> { panic!("boom {}", 7) }).unwrap_err();
+            assert!(e.is_instance_of::<PyRuntimeError>(py));
+            assert!(e.to_string().contains("boom 7"));
+            let missing = std::io::Error::new(std::io::ErrorKind::NotFound, "gone");
+            let e = data(DataError::io("/nowhere/manifest.json", missing));
+            assert!(e.is_instance_of::<PyFileNotFoundError>(py));
+            assert!(e.to_string().contains("/nowhere/manifest.json: gone"));
+            let e = eval(EvalError::InvalidArgument {
+                what: "episodes",
+                message: "must be at least 1".into(),
+            });
+            assert!(e.is_instance_of::<PyValueError>(py));
+            assert!(e
+                .to_string()
+                .contains("invalid `episodes`: must be at least 1"));
+            // A Python exception that travelled through mpn_eval comes back as itself.
+            let original = pyo3::exceptions::PyKeyError::new_err("k");
+            let e = eval(EvalError::policy(PythonError(original)));
+            assert!(e.is_instance_of::<pyo3::exceptions::PyKeyError>(py));
+        });
+    }
+}
