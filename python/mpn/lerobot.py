@@ -33,21 +33,11 @@ from . import _mpn
 LEROBOT_CODEBASE_VERSION = "v2.1"
 #: Episodes per chunk folder (LeRobot's default).
 CHUNKS_SIZE = 1000
-#: Joint names of ``observation.state`` and ``action``.
-JOINT_NAMES = [
-    "shoulder_pan",
-    "shoulder_lift",
-    "elbow",
-    "wrist_1",
-    "wrist_2",
-    "wrist_3",
-    "gripper",
-]
 DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
 
 
-def _features(h, w):
-    vec = {"dtype": "float32", "shape": [7], "names": JOINT_NAMES}
+def _features(h, w, names):
+    vec = {"dtype": "float32", "shape": [7], "names": list(names)}
     scalar = lambda dtype: {"dtype": dtype, "shape": [1], "names": None}  # noqa: E731
     return {
         "observation.image": {
@@ -204,7 +194,7 @@ def export_lerobot(dir, out, max_episodes=None) -> Path:
         "splits": splits,
         "data_path": DATA_PATH,
         "video_path": None,
-        "features": _features(int(h), int(w)),
+        "features": _features(int(h), int(w), data["manifest"]["dof_names"]),
     }
     (out / "meta" / "info.json").write_text(json.dumps(info, indent=4) + "\n")
     _write_jsonl(out / "meta" / "tasks.jsonl", task_rows)

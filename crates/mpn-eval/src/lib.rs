@@ -6,8 +6,8 @@
 //! ([`write_report`], [`figures`]), and single typed commands ([`run_command`]).
 //!
 //! Anything that maps an image and a sentence to a 7-channel joint trajectory can be
-//! evaluated: the trained MPN (`mpn-train`'s `MpnPolicy`), a scripted oracle, or a policy
-//! from another framework behind the trait. Long runs report progress through
+//! evaluated: the trained MPN (`mpn-train`'s `MpnPolicy`), the scripted demonstrator
+//! ([`ScriptedPolicy`]), or a policy from another framework behind the trait. Long runs report progress through
 //! [`mpn_data::Progress`].
 
 mod command;
@@ -20,6 +20,7 @@ mod reading;
 mod records;
 mod report;
 mod scenario;
+mod scripted;
 pub mod stats;
 
 pub use command::{
@@ -48,4 +49,5 @@ pub use scenario::{
     scenario, uncertainty_scenario, uncertainty_scenario_in, EvalCondition, Scenario,
     UncertaintyScenario, MAX_SCENARIO_ATTEMPTS,
 };
+pub use scripted::ScriptedPolicy;
 pub use stats::goal_spread;

@@ -1,7 +1,9 @@
 //! `mpn.evaluate`: `mpn_eval::evaluate` for a Python policy, a checkpoint or the scripted
 //! demonstrator, returning the report in the JSON schema of `cargo xtask eval`.
 
-use mpn_eval::{evaluate as run_eval, EvalCondition, EvalOptions, EvalReport, Policy};
+use mpn_eval::{
+    evaluate as run_eval, EvalCondition, EvalOptions, EvalReport, Policy, ScriptedPolicy,
+};
 use mpn_sim::{CameraConfig, DemoConfig};
 use pyo3::prelude::*;
 use pyo3::types::PyString;
@@ -10,7 +12,7 @@ use crate::checkpoint::PyMpnPolicy;
 use crate::convert::{to_python, type_name};
 use crate::errors::{eval, guard, invalid};
 use crate::policy::{PyPolicy, SignalProgress};
-use crate::scripted::{PyScriptedPolicy, ScriptedOracle};
+use crate::scripted::PyScriptedPolicy;
 
 /// `mc_samples` when neither the caller nor the policy says otherwise (`cargo xtask
 /// eval`'s default).
@@ -168,7 +170,7 @@ pub fn evaluate<'py>(
             let run = |p: &dyn Policy| run_eval(p, &opts, &progress).map_err(eval);
             match &target {
                 Evaluated::Checkpoint(p) => run(&p.inner),
-                Evaluated::Scripted => run(&ScriptedOracle::new(&opts)?),
+                Evaluated::Scripted => run(&ScriptedPolicy::for_evaluation(&opts).map_err(eval)?),
                 Evaluated::Python(p) => run(p),
             }
         })

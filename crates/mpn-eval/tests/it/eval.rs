@@ -1,9 +1,9 @@
-//! Evaluation: an oracle policy (the scripted demonstration, recovered from a side table
-//! keyed by the start joints) must succeed; reports are well-formed and deterministic;
+//! Evaluation: an oracle policy (the scripted demonstrations, [`ScriptedPolicy`]) must
+//! succeed; reports are well-formed and deterministic;
 //! the uncertainty AUROC behaves for noise-only and informative spreads; hostile commands
 //! never panic.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 use std::time::Instant;
 
 use mpn_data::instruct::{held_out_words, TEMPLATES};
@@ -12,104 +12,18 @@ use mpn_data::NoProgress;
 use mpn_eval::{
     evaluate, evaluate_condition, evaluate_uncertainty, goal_spread, normalize_sentence,
     rollout_gif, run_command, scenario, scene_figure, trajectory_figure, uncertainty_scenario,
-    write_report, EvalCondition, EvalOptions, EvalReport, SceneMarks, GIF_FRAMES,
+    write_report, EvalCondition, EvalOptions, EvalReport, SceneMarks, ScriptedPolicy, GIF_FRAMES,
 };
 use mpn_eval::{Action, Observation, Policy};
 use mpn_sim::{condition_holds, sample_scene, CameraConfig, Robot, SceneSpec};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde_json::Value;
 
 type Key = [u64; 6];
 
 fn key(q: &[f64; 6]) -> Key {
     q.map(f64::to_bits)
-}
-
-/// Replays the scripted demonstration of the scene whose start joints it sees.
-struct Oracle {
-    size: (usize, usize),
-    table: HashMap<Key, Vec<[f32; 7]>>,
-    dt: f64,
-}
-
-impl Oracle {
-    /// Side table for every scenario `opts` will run (conditions and uncertainty scenes).
-    fn new(opts: &EvalOptions) -> Oracle {
-        let robot = Robot::ur5().unwrap();
-        let mut jobs: Vec<(Option<EvalCondition>, u64)> = Vec::new();
-        for &c in &opts.conditions {
-            jobs.extend((0..opts.episodes as u64).map(|i| (Some(c), i)));
-        }
-        let m = if opts.mc_samples == 0 {
-            0
-        } else {
-            opts.uncertainty_scene_count()
-        };
-        jobs.extend((0..m as u64).map(|i| (None, i)));
-        let table = jobs
-            .par_iter()
-            .map(|&(c, i)| match c {
-                Some(c) => {
-                    let s = scenario(c, opts.seed, i, &opts.demo, &robot).unwrap();
-                    (key(&s.scene.start_joints), s.demo.joints)
-                }
-                None => {
-                    let s = uncertainty_scenario(opts.seed, i, &opts.demo, &robot).unwrap();
-                    (key(&s.scene.start_joints), s.demo.joints)
-                }
-            })
-            .collect();
-        Oracle {
-            size: (opts.camera.height as usize, opts.camera.width as usize),
-            table,
-            dt: opts.demo.dt,
-        }
-    }
-
-    fn trajectory(&self, o: &Observation<'_>) -> Vec<[f32; 7]> {
-        self.table
-            .get(&key(&o.start_joints))
-            .cloned()
-            .unwrap_or_else(|| {
-                // Unknown scene: hold still with the cube in hand.
-                let q = o.start_joints.map(|v| v as f32);
-                vec![[q[0], q[1], q[2], q[3], q[4], q[5], 1.0]; 10]
-            })
-    }
-}
-
-impl Policy for Oracle {
-    fn image_size(&self) -> (usize, usize) {
-        self.size
-    }
-
-    fn act(&self, obs: &[Observation<'_>]) -> mpn_eval::Result<Vec<Action>> {
-        Ok(obs
-            .iter()
-            .map(|o| {
-                let trajectory = self.trajectory(o);
-                Action {
-                    goal: *trajectory.last().unwrap(),
-                    trajectory,
-                    dt: self.dt,
-                    ..Action::default()
-                }
-            })
-            .collect())
-    }
-
-    fn sample_goals(
-        &self,
-        obs: &[Observation<'_>],
-        passes: usize,
-    ) -> mpn_eval::Result<Vec<Vec<[f32; 7]>>> {
-        Ok(obs
-            .iter()
-            .map(|o| vec![*self.trajectory(o).last().unwrap(); passes])
-            .collect())
-    }
 }
 
 fn small_opts(episodes: usize) -> EvalOptions {
@@ -144,7 +58,7 @@ fn without_timings(r: &EvalReport) -> Value {
 #[test]
 fn oracle_succeeds_in_every_condition_and_the_json_has_the_schema() {
     let opts = small_opts(10);
-    let oracle = Oracle::new(&opts);
+    let oracle = ScriptedPolicy::for_evaluation(&opts).unwrap();
     let report = evaluate(&oracle, &opts, &hidden()).unwrap();
     let v = serde_json::to_value(&report).unwrap();
     assert_eq!(v["checkpoint"], "oracle");
@@ -229,12 +143,17 @@ fn same_seed_same_report_and_another_seed_other_scenes() {
         uncertainty_scenes: Some(3),
         ..small_opts(3)
     };
-    let oracle = Oracle::new(&opts);
+    let oracle = ScriptedPolicy::for_evaluation(&opts).unwrap();
     let a = evaluate(&oracle, &opts, &hidden()).unwrap();
     let b = evaluate(&oracle, &opts, &hidden()).unwrap();
     assert_eq!(without_timings(&a), without_timings(&b));
     let other = EvalOptions { seed: 12, ..opts };
-    let c = evaluate(&Oracle::new(&other), &other, &hidden()).unwrap();
+    let c = evaluate(
+        &ScriptedPolicy::for_evaluation(&other).unwrap(),
+        &other,
+        &hidden(),
+    )
+    .unwrap();
     let seeds = |r: &EvalReport| r.episodes.iter().map(|e| e.scene_seed).collect::<Vec<_>>();
     assert_ne!(seeds(&a), seeds(&c));
 }
@@ -484,13 +403,7 @@ fn typed_commands_run_hostile_ones_are_refused_and_figures_are_written() {
         height: 48,
         ..CameraConfig::default()
     };
-    let mut table = HashMap::new();
-    table.insert(key(&scene.start_joints), demo.joints.clone());
-    let oracle = Oracle {
-        size: (48, 48),
-        table,
-        dt: demo.dt,
-    };
+    let oracle = ScriptedPolicy::with_scenes((48, 48), [(scene.start_joints, demo.clone())]);
     let t = scene.target_bowl().kind;
     let sentence = format!(
         "Put the cube into the {} {} {} bowl!",
@@ -603,7 +516,7 @@ fn oracle_throughput() {
         ..EvalOptions::default()
     };
     let t = Instant::now();
-    let oracle = Oracle::new(&opts);
+    let oracle = ScriptedPolicy::for_evaluation(&opts).unwrap();
     let table_s = t.elapsed().as_secs_f64();
     let r = evaluate(&oracle, &opts, &hidden()).unwrap();
     eprintln!(
