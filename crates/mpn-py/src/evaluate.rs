@@ -72,14 +72,23 @@ enum Evaluated<'a> {
     Python(PyPolicy),
 }
 
-/// Evaluates `policy` in physics on the evaluation's scenes.
+/// Evaluates `policy` in physics on the evaluation's scenes: `cargo xtask eval` for any
+/// policy, with the same scenes, seeds, statistics and report.
 ///
-/// `policy` is an `mpn.MpnPolicy` (evaluated natively, exactly as `cargo xtask eval`), an
-/// `mpn.ScriptedPolicy`, or any callable `obs -> action` (see `mpn.PyPolicy` docs in the
-/// package). `mc_samples=None` means the policy's own default (`MpnPolicy.mc_samples`,
-/// 30 for the scripted demonstrator and for callables with `sample_goals`, otherwise 0,
-/// which skips the uncertainty test). Returns the report as a dict (the schema of
-/// `docs/evaluation.md`).
+/// `policy` is an `mpn.MpnPolicy` (run natively), an `mpn.ScriptedPolicy` (the scripted
+/// demonstrations of the evaluation's scenes), or any callable `policy(obs) -> action`:
+/// `obs` is `{"image": uint8 (H, W, 3), "instruction": str, "joints": float32 (7,)}`, the
+/// action a (T, 7) array of joint samples `dt` apart (default 0.025 s) or a dict with
+/// `"trajectory"` and optionally `"dt"`, `"goal"`, `"unknown_words"`. A policy with an
+/// `act_batch(observations)` method gets each batch of `batch_size` observations in one
+/// call. Goal samples for the uncertainty test come from `sample_goals(observations,
+/// passes)` → (N, passes, 7), or from `"goal_samples"` (passes, 7) in the dict `policy`
+/// returns when `obs["mc_samples"]` is set. `mc_samples=None` is the policy's default:
+/// `MpnPolicy.mc_samples`, 30 for the scripted demonstrator and for policies with
+/// `sample_goals`, otherwise 0 (no uncertainty test). Trajectories the simulator rejects
+/// (NaN, joint limits, length) are failed episodes, as in `cargo xtask eval`; malformed
+/// actions are `ValueError`; an exception raised by the policy is raised again, as is.
+/// Returns the report as a dict (schema: `docs/evaluation.md`).
 #[pyfunction]
 #[pyo3(signature = (
     policy, episodes = 500, seed = 0, conditions = None, mc_samples = None,
