@@ -7,13 +7,15 @@ use std::time::SystemTime;
 
 use anyhow::{bail, Context, Result};
 use mpn_eval::{
-    evaluate, failure_gifs, write_report_with, EvalCondition, EvalOptions, EvalReport,
-    FailureGifOptions,
+    evaluate, failure_gifs, merge_reports, write_report_with, EvalCondition, EvalOptions,
+    EvalReport, FailureGifOptions,
 };
 use mpn_train::MpnPolicy;
 
 use crate::device::DeviceArg;
-use crate::util::{create_parent, parse_seed, print_line, set_threads, workspace_root, Bar};
+use crate::util::{
+    create_parent, parse_seed, parse_shard, print_line, set_threads, workspace_root, Bar,
+};
 
 const AFTER_HELP: &str = "\
 Conditions (500 fresh scenes each by default; seeds never meet the training data's):
@@ -34,10 +36,20 @@ gets report.md, PNGs and failures/<condition>-<index>.gif, an animation of each 
 `failure_gifs`; --json FILE (default <report>/eval.json). Schema: docs/evaluation.md.
 Every episode replays on its own: `cargo xtask run --condition C --index I --seed S`.
 
+Sharded (a Slurm array, a Kubernetes Indexed Job; docs/performance.md): `--shard I/N` runs
+every N-th batch of each condition and of the uncertainty test and writes only that part's
+JSON (default <report>/eval-part-I-of-N.json); `--merge PART.json …` rebuilds the report of
+the whole evaluation from all N parts — the unsharded run's JSON, timings aside — and writes
+it with report.md and the figures (failure animations when the checkpoint loads). Give
+every part the same checkpoint path, seed, episodes, conditions, MC passes, --batch-size
+and --threads.
+
 Examples:
   cargo xtask eval
   cargo xtask eval --checkpoint runs/quick/best --episodes 100 --mc-samples 10
-  cargo xtask eval --conditions color,shape --json /tmp/eval.json";
+  cargo xtask eval --conditions color,shape --json /tmp/eval.json
+  cargo xtask eval --shard 0/4 --json parts/0.json   # … 3/4 on other machines
+  cargo xtask eval --merge parts/*.json --json eval.json --report eval";
 
 /// Arguments of `eval`.
 #[derive(clap::Args, Clone, Debug)]
@@ -85,6 +97,14 @@ pub struct Args {
     /// Tensor device of the model: cpu, or cuda (needs a build with `--features cuda`).
     #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
     pub device: DeviceArg,
+    /// Evaluate only part I of N (every N-th batch) and write that part's JSON.
+    #[arg(long, value_name = "I/N", value_parser = parse_shard)]
+    pub shard: Option<(usize, usize)>,
+    /// Merge the JSON reports of all N parts of a sharded evaluation (instead of evaluating).
+    #[arg(long, value_name = "PART.json", num_args = 1..,
+          conflicts_with_all = ["shard", "episodes", "seed", "mc_samples", "uncertainty_scenes",
+                                "conditions", "batch_size", "device"])]
+    pub merge: Vec<PathBuf>,
 }
 
 /// The value parser of condition arguments (`eval --conditions`, `run --condition`).
@@ -248,12 +268,21 @@ pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
         camera: policy.camera().clone(),
         conditions: args.conditions.clone(),
         batch_size: args.batch_size,
+        shard: args.shard,
         ..EvalOptions::default()
     };
     let report_dir = args
         .report
         .clone()
         .unwrap_or_else(|| default_report_dir(&checkpoint));
+    if let Some((i, n)) = args.shard {
+        return eval_part(
+            args,
+            &policy,
+            &opts,
+            &report_dir.join(format!("eval-part-{i}-of-{n}.json")),
+        );
+    }
     // One writer per report directory, for the whole evaluation (fail before the work).
     let _lock = mpn_data::lock::DirLock::acquire(&report_dir)?;
     let json = args
@@ -272,30 +301,137 @@ pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
     let report = evaluate(&policy, &opts, &bar)
         .with_context(|| format!("evaluating {}", checkpoint.display()))?;
     bar.finish();
+    write_outputs(
+        &report,
+        Some(&policy),
+        args.failure_gifs,
+        &json,
+        &report_dir,
+    )
+}
+
+/// Evaluates one part of a sharded evaluation and writes its JSON (`--json`, else `default`).
+fn eval_part(
+    args: &Args,
+    policy: &MpnPolicy,
+    opts: &EvalOptions,
+    default: &Path,
+) -> Result<Written> {
+    let json = args.json.clone().unwrap_or_else(|| default.to_path_buf());
+    let (i, n) = opts.shard.unwrap_or((0, 1));
+    eprintln!(
+        "evaluating part {i}/{n} of {} on {} × {} episodes (seed {}), uncertainty {} passes",
+        opts.checkpoint,
+        opts.conditions.len(),
+        opts.episodes,
+        opts.seed,
+        opts.mc_samples
+    );
+    let bar = Bar::new(args.quiet, "episodes");
+    let report = evaluate(policy, opts, &bar)
+        .with_context(|| format!("evaluating part {i}/{n} of {}", opts.checkpoint))?;
+    bar.finish();
+    create_parent(&json, "--json")?;
+    let text = serde_json::to_string_pretty(&report)?;
+    mpn_data::atomic::write_atomic(&json, text.as_bytes())?;
+    print_table(&report);
+    print_line(&format!("part {i}/{n}: {}", json.display()));
+    print_line("merge all parts with: cargo xtask eval --merge PART.json …");
+    Ok(Written {
+        markdown: json.clone(),
+        json,
+    })
+}
+
+/// Reads the parts' JSON reports and writes the merged report, its Markdown and figures.
+fn merge_parts(args: &Args) -> Result<Written> {
+    set_threads(args.threads)?;
+    let parts = args
+        .merge
+        .iter()
+        .map(|p| {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read the evaluation part {}", p.display()))?;
+            serde_json::from_str::<EvalReport>(&text)
+                .with_context(|| format!("{} is not the JSON report of an evaluation", p.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let report = merge_reports(&parts).with_context(|| {
+        format!(
+            "cannot merge {}",
+            args.merge
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    })?;
+    let checkpoint = PathBuf::from(&report.checkpoint);
+    let report_dir = match &args.report {
+        Some(d) => d.clone(),
+        None => default_report_dir(&checkpoint),
+    };
+    let _lock = mpn_data::lock::DirLock::acquire(&report_dir)?;
+    let json = args
+        .json
+        .clone()
+        .unwrap_or_else(|| report_dir.join("eval.json"));
+    // Failure animations replay episodes with the policy: only when its checkpoint loads.
+    let policy = if args.failure_gifs > 0 {
+        match load_policy(&checkpoint, args.device) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                eprintln!("warning: no failure animations: {e:#}");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    write_outputs(
+        &report,
+        policy.as_ref(),
+        args.failure_gifs,
+        &json,
+        &report_dir,
+    )
+}
+
+/// Writes a whole evaluation's JSON (with the failure animations' paths), report.md and
+/// figures into `report_dir`, and prints the summary.
+fn write_outputs(
+    report: &EvalReport,
+    policy: Option<&MpnPolicy>,
+    failure_gif_count: usize,
+    json: &Path,
+    report_dir: &Path,
+) -> Result<Written> {
     let gif_opts = FailureGifOptions {
-        total: args.failure_gifs,
-        demo: opts.demo.clone(),
+        total: failure_gif_count,
         ..FailureGifOptions::default()
     };
     // The animations are extras: the evaluation's results are written without them.
-    let gifs = failure_gifs(&policy, &report, &report_dir, &gif_opts).unwrap_or_else(|e| {
-        eprintln!(
-            "warning: cannot animate the failed episodes into {}: {e}",
-            report_dir.join(mpn_eval::figures::FAILURES_DIR).display()
-        );
-        Vec::new()
-    });
-    create_parent(&json, "--json")?;
+    let gifs = match policy {
+        Some(policy) => failure_gifs(policy, report, report_dir, &gif_opts).unwrap_or_else(|e| {
+            eprintln!(
+                "warning: cannot animate the failed episodes into {}: {e}",
+                report_dir.join(mpn_eval::figures::FAILURES_DIR).display()
+            );
+            Vec::new()
+        }),
+        None => Vec::new(),
+    };
+    create_parent(json, "--json")?;
     // The report's JSON plus the animations (paths relative to the report directory).
-    let mut value = serde_json::to_value(&report)?;
+    let mut value = serde_json::to_value(report)?;
     if let Some(map) = value.as_object_mut() {
         map.insert("failure_gifs".into(), serde_json::to_value(&gifs)?);
     }
     let text = serde_json::to_string_pretty(&value)?;
-    mpn_data::atomic::write_atomic(&json, text.as_bytes())?;
-    let files = write_report_with(&report, &report_dir, &gifs)
+    mpn_data::atomic::write_atomic(json, text.as_bytes())?;
+    let files = write_report_with(report, report_dir, &gifs)
         .with_context(|| format!("cannot write the report into {}", report_dir.display()))?;
-    print_table(&report);
+    print_table(report);
     print_line(&format!("json:   {}", json.display()));
     print_line(&format!("report: {}", files.markdown.display()));
     if !gifs.is_empty() {
@@ -306,12 +442,16 @@ pub(crate) fn eval_checkpoint(args: &Args) -> Result<Written> {
         ));
     }
     Ok(Written {
-        json,
+        json: json.to_path_buf(),
         markdown: files.markdown,
     })
 }
 
 /// Runs `eval`.
 pub fn run(args: Args) -> Result<()> {
-    eval_checkpoint(&args).map(|_| ())
+    if args.merge.is_empty() {
+        eval_checkpoint(&args).map(|_| ())
+    } else {
+        merge_parts(&args).map(|_| ())
+    }
 }

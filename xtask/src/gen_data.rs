@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use mpn_data::{generate, merge, DataPreset, GenOptions, GenReport};
 
-use crate::util::{parse_seed, Bar};
+use crate::util::{parse_seed, parse_shard, Bar};
 
 const AFTER_HELP: &str = "\
 Presets (train + validation episodes, image size, episodes per shard):
@@ -65,18 +65,6 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-}
-
-fn parse_shard(s: &str) -> Result<(usize, usize), String> {
-    let (i, n) = s
-        .split_once('/')
-        .ok_or_else(|| format!("`{s}`: expected I/N, e.g. 0/4"))?;
-    let i: usize = i.trim().parse().map_err(|e| format!("`{s}`: I: {e}"))?;
-    let n: usize = n.trim().parse().map_err(|e| format!("`{s}`: N: {e}"))?;
-    if n == 0 || i >= n {
-        return Err(format!("`{s}`: need 0 <= I < N"));
-    }
-    Ok((i, n))
 }
 
 fn print_report(r: &GenReport, out: &std::path::Path) {

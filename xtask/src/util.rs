@@ -64,6 +64,19 @@ pub fn parse_seed(s: &str) -> std::result::Result<u64, String> {
     })
 }
 
+/// The value parser of `--shard I/N` (gen-data, eval): part I of N, 0 <= I < N.
+pub fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| format!("`{s}`: expected I/N, e.g. 0/4"))?;
+    let i: usize = i.trim().parse().map_err(|e| format!("`{s}`: I: {e}"))?;
+    let n: usize = n.trim().parse().map_err(|e| format!("`{s}`: N: {e}"))?;
+    if n == 0 || i >= n {
+        return Err(format!("`{s}`: need 0 <= I < N"));
+    }
+    Ok((i, n))
+}
+
 /// Creates the folder `file` is about to be written into (the atomic write's temporary
 /// file lives beside it), with an error naming `flag` and the folder.
 pub fn create_parent(file: &Path, flag: &str) -> Result<()> {

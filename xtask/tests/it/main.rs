@@ -6,6 +6,7 @@ use std::process::Command;
 mod cli;
 mod kill_resume;
 mod preemption;
+mod shard;
 
 /// The built `xtask` binary, on two threads.
 pub fn xtask() -> Command {
