@@ -238,9 +238,11 @@ impl Dmp {
     /// all ones), returned as a scalar (rank-0) tensor.
     ///
     /// Differentiable with respect to `y0`, `goal` and `weights`; `target` is a constant.
-    /// On the CPU the backward pass computes the input gradients directly as `Aᵀ r` (A the
-    /// rollout operator, r the weighted residual; see the crate docs), so the trajectory
-    /// never enters the autograd graph. On other devices it falls back to the unfused
+    /// On the CPU the forward pass, when any of the three needs a gradient, also computes
+    /// the input gradients directly as `Aᵀ r` (A the rollout operator, r the weighted
+    /// residual; see the crate docs) and the backward pass only scales them, so the
+    /// trajectory never enters the autograd graph. Binaries should set `RAYON_NUM_THREADS`
+    /// (see the crate docs). On other devices it falls back to the unfused
     /// [`Dmp::rollout`] + [`trajectory_mse`] (plain tensor ops, same values).
     pub fn rollout_mse(
         &self,
@@ -262,13 +264,15 @@ impl Dmp {
             return trajectory_mse(&self.rollout(p)?, target, Some(&dof_weights));
         }
         let op = RolloutMse {
+            op: self.position_op.clone(),
             op_t: self.position_op_t.clone(),
             target: target.detach().to_dtype(self.dtype)?.contiguous()?,
             dof_weights,
             batch: b,
             dofs: d,
             basis: k,
-            residual: Default::default(),
+            needs_grad: p.y0.track_op() || p.goal.track_op() || p.weights.track_op(),
+            grads: Default::default(),
         };
         Ok(p.y0
             .contiguous()?

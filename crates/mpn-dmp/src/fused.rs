@@ -10,11 +10,13 @@
 //! ∂L/∂y0 = G₀ − Σ_k G_{2+k} w_k,   ∂L/∂g = G₁ + Σ_k G_{2+k} w_k,   ∂L/∂w_k = s · G_{2+k}.
 //! ```
 //!
-//! The forward pass builds `x` in one host loop, multiplies once (candle's CPU matmul, into
-//! the (T, B·D) layout, so no permute of the trajectory is needed) and reduces the residual
-//! in the same pass that stores `r` for the backward pass. The backward pass is one more
-//! matmul (`rᵀ A`) and one loop over the B·D rows. No (B, T, D) tensor ever enters
-//! candle's autograd graph: the graph holds this one node.
+//! These gradients are linear in the upstream gradient, so the forward pass computes them
+//! for an upstream gradient of 1 (when any input needs one) and the backward pass only
+//! scales them: nothing is recomputed and the residual never outlives the forward pass. The
+//! forward pass splits the batch into cache-sized blocks ([`crate::block`]) run in parallel
+//! on candle's thread pool, each doing both of its products and everything in between while
+//! its trajectory is in cache. No (B, T, D) tensor ever enters candle's autograd graph: the
+//! graph holds this one node.
 
 use std::sync::Mutex;
 
@@ -23,9 +25,14 @@ use candle_core::{
     bail, CpuStorage, CustomOp3, DType, Device, Layout, Result, Shape, Storage, Tensor, WithDType,
 };
 
+use crate::block::{self, Inputs, Outputs};
+use crate::schedule;
+
 /// `(y0 (B, D), g (B, D), w (B, D, K))` ↦ the scalar `Σ w_d (A x − target)² / N`.
 pub(crate) struct RolloutMse {
-    /// The transposed position operator (T, K + 2), contiguous, on the CPU.
+    /// The position operator (K + 2, T), contiguous, on the CPU.
+    pub op: Tensor,
+    /// Its transpose (T, K + 2), contiguous, on the CPU.
     pub op_t: Tensor,
     /// The target (B, T, D), contiguous, detached, in the DMP's dtype.
     pub target: Tensor,
@@ -37,9 +44,11 @@ pub(crate) struct RolloutMse {
     pub dofs: usize,
     /// Basis functions K.
     pub basis: usize,
-    /// `2 w_d (y − target) / N`, laid out (T, B·D): written by the forward pass, read by
-    /// the backward pass.
-    pub residual: Mutex<Option<CpuStorage>>,
+    /// Whether any input needs a gradient: only then does the forward pass compute them.
+    pub needs_grad: bool,
+    /// The gradients of y0, g and w for an upstream gradient of 1: written by the forward
+    /// pass, scaled by the backward pass.
+    pub grads: Mutex<Option<[Tensor; 3]>>,
 }
 
 /// The contiguous host slice of a storage, or an error naming the argument.
@@ -50,86 +59,16 @@ fn host<'a, T: WithDType>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&
     Ok(&s.as_slice::<T>()?[a..b])
 }
 
-/// The operator inputs `[y0, g, (g − y0)·w]`, one row of K + 2 per (batch, DOF), computed
-/// with exactly the arithmetic of the unfused path (`s = g − y0`, then `w · s`).
-fn operator_rows<T: WithDType>(y0: &[T], g: &[T], w: &[T], k: usize) -> Vec<T> {
-    let mut out = Vec::with_capacity(y0.len() * (k + 2));
-    for ((&a, &b), wr) in y0.iter().zip(g).zip(w.chunks_exact(k)) {
-        out.push(a);
-        out.push(b);
-        let s = b - a;
-        out.extend(wr.iter().map(|&x| x * s));
+/// Runs `f` on the CPU storage of `t` (a contiguous host tensor).
+fn with_cpu<R>(t: &Tensor, what: &str, f: impl FnOnce(&CpuStorage) -> Result<R>) -> Result<R> {
+    let (storage, layout) = t.storage_and_layout();
+    let Storage::Cpu(s) = &*storage else {
+        bail!("dmp-rollout-mse: {what} is not on the CPU")
+    };
+    if !layout.is_contiguous() || layout.start_offset() != 0 {
+        bail!("dmp-rollout-mse: {what} must be contiguous")
     }
-    out
-}
-
-/// Appends `scale_d · (pred − target)` in the (T, B·D) layout of `pred` to `resid` and
-/// returns Σ (pred − target)² per DOF. `pred` is (T, B, D), `target` (B, T, D). Squares are
-/// summed in T over one time step (B terms per DOF), then in f64.
-fn residual_rows<T: WithDType, const D: usize>(
-    pred: &[T],
-    target: &[T],
-    scale: &[T],
-    t: usize,
-    resid: &mut Vec<T>,
-) -> Vec<f64> {
-    let bd = pred.len() / t.max(1);
-    let scale: [T; D] = std::array::from_fn(|j| scale[j]);
-    let mut acc = [0.0f64; D];
-    for (ti, p_t) in pred.chunks_exact(bd).enumerate() {
-        let mut part = [T::zero(); D];
-        for (bi, p_row) in p_t.chunks_exact(D).enumerate() {
-            let at = (bi * t + ti) * D;
-            let y_row = &target[at..at + D];
-            let mut out = [T::zero(); D];
-            for j in 0..D {
-                let e = p_row[j] - y_row[j];
-                part[j] += e * e;
-                out[j] = scale[j] * e;
-            }
-            resid.extend_from_slice(&out);
-        }
-        for (a, q) in acc.iter_mut().zip(part) {
-            *a += q.to_f64();
-        }
-    }
-    acc.to_vec()
-}
-
-/// [`residual_rows`] for any number of DOFs.
-fn residual_rows_dyn<T: WithDType>(
-    pred: &[T],
-    target: &[T],
-    scale: &[T],
-    t: usize,
-    d: usize,
-    resid: &mut Vec<T>,
-) -> Vec<f64> {
-    let bd = pred.len() / t.max(1);
-    let mut acc = vec![0.0f64; d];
-    let mut part = vec![T::zero(); d];
-    for (ti, p_t) in pred.chunks_exact(bd).enumerate() {
-        for (bi, p_row) in p_t.chunks_exact(d).enumerate() {
-            let at = (bi * t + ti) * d;
-            resid.extend(
-                p_row
-                    .iter()
-                    .zip(&target[at..at + d])
-                    .zip(part.iter_mut())
-                    .zip(scale)
-                    .map(|(((&p, &y), a), &c)| {
-                        let e = p - y;
-                        *a += e * e;
-                        c * e
-                    }),
-            );
-        }
-        for (a, q) in acc.iter_mut().zip(part.iter_mut()) {
-            *a += q.to_f64();
-            *q = T::zero();
-        }
-    }
-    acc
+    f(s)
 }
 
 impl RolloutMse {
@@ -137,7 +76,7 @@ impl RolloutMse {
         self.op_t.dims()[0]
     }
 
-    /// Forward pass in dtype `T`: returns the loss and stores the scaled residual.
+    /// Forward pass in dtype `T`: returns the loss and, if needed, stores the gradients.
     fn forward<T: WithDType>(
         &self,
         y0: (&CpuStorage, &Layout),
@@ -145,113 +84,122 @@ impl RolloutMse {
         w: (&CpuStorage, &Layout),
     ) -> Result<f64> {
         let (b, d, k, t) = (self.batch, self.dofs, self.basis, self.steps());
-        let (bd, kp) = (b * d, k + 2);
-        let rows = operator_rows(
+        let bd = b * d;
+        let (y0, g, w) = (
             host::<T>(y0.0, y0.1, "y0")?,
             host::<T>(g.0, g.1, "goal")?,
             host::<T>(w.0, w.1, "weights")?,
-            k,
         );
-        if rows.len() != bd * kp {
+        if y0.len() != bd || g.len() != bd || w.len() != bd * k {
             bail!("dmp-rollout-mse: inputs do not match ({b}, {d}, {k})")
         }
-        let rows = T::to_cpu_storage_owned(rows);
-        let (op_storage, op_layout) = self.op_t.storage_and_layout();
-        let Storage::Cpu(op) = &*op_storage else {
-            bail!("dmp-rollout-mse: operator is not on the CPU")
-        };
-        // (T, K') @ (K', B·D): the rows, transposed as a view. The result's layout is
-        // (T, B, D).
-        let rows_t = Layout::contiguous((bd, kp)).transpose(0, 1)?;
-        let pred = op.matmul(&rows, (1, t, bd, kp), op_layout, &rows_t)?;
-        let pred = pred.as_slice::<T>()?;
-        let (tgt_storage, tgt_layout) = self.target.storage_and_layout();
-        let Storage::Cpu(tgt) = &*tgt_storage else {
-            bail!("dmp-rollout-mse: target is not on the CPU")
-        };
-        let target = host::<T>(tgt, tgt_layout, "target")?;
         let n = (b * t * d) as f64;
         let scale: Vec<T> = self
             .dof_weights
             .iter()
             .map(|w| T::from_f64(2.0 * w / n))
             .collect();
-        let mut resid = Vec::with_capacity(t * bd);
-        let acc = match d {
-            // The robot's 7 DOFs: rows as fixed-size arrays, so the per-DOF sums stay in
-            // registers (≈ 2× faster than the general loop).
-            7 => residual_rows::<T, 7>(pred, target, &scale, t, &mut resid),
-            _ => residual_rows_dyn(pred, target, &scale, t, d, &mut resid),
+        let mut sums = vec![0.0f64; bd];
+        let mut grads = if self.needs_grad {
+            vec![
+                vec![T::zero(); bd],
+                vec![T::zero(); bd],
+                vec![T::zero(); bd * k],
+            ]
+        } else {
+            Vec::new()
         };
-        *self
-            .residual
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("dmp-rollout-mse: poisoned cache".into()))? =
-            Some(T::to_cpu_storage_owned(resid));
-        Ok(acc
-            .iter()
-            .zip(&self.dof_weights)
-            .map(|(a, w)| a * w)
+        with_cpu(&self.op, "operator", |op| {
+            with_cpu(&self.op_t, "operator", |op_t| {
+                with_cpu(&self.target, "target", |target| {
+                    let target = T::cpu_storage_as_slice(target)?;
+                    if target.len() != b * t * d {
+                        bail!("dmp-rollout-mse: target does not match ({b}, {t}, {d})")
+                    }
+                    let inputs = Inputs {
+                        y0,
+                        goal: g,
+                        weights: w,
+                        target,
+                        op,
+                        op_t,
+                        scale: &scale,
+                        steps: t,
+                        dofs: d,
+                        basis: k,
+                    };
+                    let nb = schedule::block_batches(t, d, b);
+                    run_blocks(&inputs, b, nb, &mut sums, &mut grads)
+                })
+            })
+        })?;
+        if self.needs_grad {
+            let Ok([dy0, dg, dw]) = <[Vec<T>; 3]>::try_from(grads) else {
+                bail!("dmp-rollout-mse: lost a gradient buffer")
+            };
+            let dev = Device::Cpu;
+            *self.lock()? = Some([
+                Tensor::from_vec(dy0, (b, d), &dev)?,
+                Tensor::from_vec(dg, (b, d), &dev)?,
+                Tensor::from_vec(dw, (b, d, k), &dev)?,
+            ]);
+        }
+        // Rows in order, so the sum does not depend on how the blocks were scheduled.
+        Ok(sums
+            .chunks_exact(d)
+            .flat_map(|row| row.iter().zip(&self.dof_weights).map(|(s, w)| s * w))
             .sum::<f64>()
             / n)
     }
 
-    /// Backward pass in dtype `T`: gradients of y0, g and w for an upstream gradient `up`.
-    fn backward<T: WithDType>(
-        &self,
-        y0: &Tensor,
-        g: &Tensor,
-        w: &Tensor,
-        up: f64,
-    ) -> Result<(Vec<T>, Vec<T>, Vec<T>)> {
-        let (b, d, k, t) = (self.batch, self.dofs, self.basis, self.steps());
-        let (bd, kp) = (b * d, k + 2);
-        let cache = self
-            .residual
+    fn lock(&self) -> Result<std::sync::MutexGuard<'_, Option<[Tensor; 3]>>> {
+        self.grads
             .lock()
-            .map_err(|_| candle_core::Error::Msg("dmp-rollout-mse: poisoned cache".into()))?;
-        let Some(resid) = cache.as_ref() else {
-            bail!("dmp-rollout-mse: backward before forward")
-        };
-        let (op_storage, op_layout) = self.op_t.storage_and_layout();
-        let Storage::Cpu(op) = &*op_storage else {
-            bail!("dmp-rollout-mse: operator is not on the CPU")
-        };
-        // (B·D, T) @ (T, K'): the residual (T, B·D) transposed as a view.
-        let r_t = Layout::contiguous((t, bd)).transpose(0, 1)?;
-        let grad_rows = resid.matmul(op, (1, bd, kp, t), &r_t, op_layout)?;
-        let grad_rows = grad_rows.as_slice::<T>()?;
-        let read = |x: &Tensor, what: &str| -> Result<Vec<T>> {
-            let (s, l) = x.storage_and_layout();
-            let Storage::Cpu(c) = &*s else {
-                bail!("dmp-rollout-mse: `{what}` is not on the CPU")
-            };
-            Ok(host::<T>(c, l, what)?.to_vec())
-        };
-        let (y0, g, w) = (read(y0, "y0")?, read(g, "goal")?, read(w, "weights")?);
-        let up = T::from_f64(up);
-        let (mut dy0, mut dg, mut dw) = (
-            Vec::with_capacity(bd),
-            Vec::with_capacity(bd),
-            Vec::with_capacity(bd * k),
-        );
-        for (((gr, wr), &a), &bb) in grad_rows
-            .chunks_exact(kp)
-            .zip(w.chunks_exact(k))
-            .zip(&y0)
-            .zip(&g)
-        {
-            let s = (bb - a) * up;
-            let mut forcing = T::zero();
-            for (&gk, &wk) in gr[2..].iter().zip(wr) {
-                forcing += gk * wk;
-                dw.push(gk * s);
-            }
-            dy0.push((gr[0] - forcing) * up);
-            dg.push((gr[1] + forcing) * up);
-        }
-        Ok((dy0, dg, dw))
+            .map_err(|_| candle_core::Error::Msg("dmp-rollout-mse: poisoned cache".into()))
     }
+}
+
+/// Runs every block of `nb` batch elements, each writing its own rows of `sums` and (when
+/// not empty) of the three gradient buffers `grads`.
+fn run_blocks<T: WithDType>(
+    x: &Inputs<'_, T>,
+    batch: usize,
+    nb: usize,
+    sums: &mut [f64],
+    grads: &mut [Vec<T>],
+) -> Result<()> {
+    let (d, k) = (x.dofs, x.basis);
+    let blocks = batch.div_ceil(nb);
+    let mut sums_it = sums.chunks_mut(nb * d);
+    let mut grads_it = match grads {
+        [dy0, dg, dw] => Some((
+            dy0.chunks_mut(nb * d),
+            dg.chunks_mut(nb * d),
+            dw.chunks_mut(nb * d * k),
+        )),
+        _ => None,
+    };
+    let mut slots = Vec::with_capacity(blocks);
+    for _ in 0..blocks {
+        let grads = match grads_it.as_mut() {
+            Some((a, b, c)) => match (a.next(), b.next(), c.next()) {
+                (Some(a), Some(b), Some(c)) => Some((a, b, c)),
+                _ => bail!("dmp-rollout-mse: gradient buffers do not match the batch"),
+            },
+            None => None,
+        };
+        let Some(sums) = sums_it.next() else {
+            bail!("dmp-rollout-mse: loss buffer does not match the batch")
+        };
+        slots.push(Mutex::new(Outputs { sums, grads }));
+    }
+    schedule::for_each_block(blocks, |i| {
+        let b0 = i * nb;
+        let mut out = slots[i]
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("dmp-rollout-mse: poisoned block".into()))?;
+        block::run(x, b0, nb.min(batch - b0), &mut out)
+    })
 }
 
 impl CustomOp3 for RolloutMse {
@@ -289,29 +237,107 @@ impl CustomOp3 for RolloutMse {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let up = grad.to_dtype(DType::F64)?.to_scalar::<f64>()?;
-        let (b, d, k) = (self.batch, self.dofs, self.basis);
-        let dev = Device::Cpu;
-        let (dy0, dg, dw) = match y0.dtype() {
-            DType::F32 => {
-                let (a, bb, c) = self.backward::<f32>(y0, g, w, up)?;
-                (
-                    Tensor::from_vec(a, (b, d), &dev)?,
-                    Tensor::from_vec(bb, (b, d), &dev)?,
-                    Tensor::from_vec(c, (b, d, k), &dev)?,
-                )
+        let cache = self.lock()?;
+        let Some(unit) = cache.as_ref() else {
+            bail!("dmp-rollout-mse: backward without a forward pass that kept gradients")
+        };
+        // Candle's backprop never writes into a gradient, so the cached tensors can be
+        // handed out as they are when there is nothing to scale.
+        let scaled = |t: &Tensor| -> Result<Tensor> {
+            if up == 1.0 {
+                Ok(t.clone())
+            } else {
+                t.affine(up, 0.0)
             }
-            DType::F64 => {
-                let (a, bb, c) = self.backward::<f64>(y0, g, w, up)?;
-                (
-                    Tensor::from_vec(a, (b, d), &dev)?,
-                    Tensor::from_vec(bb, (b, d), &dev)?,
-                    Tensor::from_vec(c, (b, d, k), &dev)?,
-                )
-            }
-            dt => bail!("dmp-rollout-mse: unsupported dtype {dt:?}"),
         };
         // Constant inputs (e.g. the start state taken from data) get no gradient buffer.
-        let keep = |x: &Tensor, gx: Tensor| x.track_op().then_some(gx);
-        Ok((keep(y0, dy0), keep(g, dg), keep(w, dw)))
+        let keep = |x: &Tensor, gx: &Tensor| -> Result<Option<Tensor>> {
+            x.track_op().then(|| scaled(gx)).transpose()
+        };
+        Ok((keep(y0, &unit[0])?, keep(g, &unit[1])?, keep(w, &unit[2])?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Loss sums and gradients of one call with blocks of `nb` batch elements.
+    fn outputs<T: WithDType>(b: usize, d: usize, k: usize, t: usize, nb: usize) -> Vec<Vec<f64>> {
+        let v = block::test_values::<T>;
+        let (op, op_t) = (v(1, (k + 2) * t, 1.0), v(2, (k + 2) * t, 1.0));
+        let (op, op_t) = (T::to_cpu_storage_owned(op), T::to_cpu_storage_owned(op_t));
+        let (y0, goal, w, target) = (
+            v(3, b * d, 1.0),
+            v(4, b * d, 1.0),
+            v(5, b * d * k, 30.0),
+            v(6, b * t * d, 1.0),
+        );
+        let scale = v(7, d, 0.01);
+        let x = Inputs {
+            y0: &y0,
+            goal: &goal,
+            weights: &w,
+            target: &target,
+            op: &op,
+            op_t: &op_t,
+            scale: &scale,
+            steps: t,
+            dofs: d,
+            basis: k,
+        };
+        let mut sums = vec![0.0; b * d];
+        let mut grads = vec![
+            vec![T::zero(); b * d],
+            vec![T::zero(); b * d],
+            vec![T::zero(); b * d * k],
+        ];
+        run_blocks(&x, b, nb, &mut sums, &mut grads).unwrap();
+        let mut out = vec![sums];
+        out.extend(
+            grads
+                .into_iter()
+                .map(|g| g.into_iter().map(|x| x.to_f64()).collect()),
+        );
+        out
+    }
+
+    /// Max |a − b| / max(1, max |b|) over all outputs.
+    fn rel_diff(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(a, b)| {
+                let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+                a.iter()
+                    .zip(b)
+                    .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+                    / scale
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn blocks_are_reproducible_and_agree_across_sizes() {
+        // D = 7 and 5 take the fixed-size kernels, 3 the general one; T = 37 has a partial
+        // chunk of steps.
+        for (b, d, k, t) in [(13, 7, 6, 37), (9, 5, 4, 40), (11, 3, 5, 33)] {
+            let whole = outputs::<f32>(b, d, k, t, b);
+            let whole64 = outputs::<f64>(b, d, k, t, b);
+            for nb in [1, 2, 4, 5] {
+                let once = outputs::<f32>(b, d, k, t, nb);
+                // Same block size: the same bits, however the blocks were scheduled.
+                assert_eq!(
+                    outputs::<f32>(b, d, k, t, nb),
+                    once,
+                    "f32 {b}x{d}x{k}x{t}/{nb}"
+                );
+                // Other block sizes: gemm may pick other kernels for narrow products, so
+                // only the last bits may differ.
+                let e = rel_diff(&once, &whole);
+                assert!(e < 1e-5, "f32 {b}x{d}x{k}x{t}, nb = {nb}: {e:e}");
+                let e = rel_diff(&outputs::<f64>(b, d, k, t, nb), &whole64);
+                assert!(e < 1e-12, "f64 {b}x{d}x{k}x{t}, nb = {nb}: {e:e}");
+            }
+        }
     }
 }

@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+mod block;
 mod config;
 mod dmp;
 mod error;
@@ -7,6 +8,7 @@ mod fused;
 mod kernel;
 mod loss;
 mod operator;
+mod schedule;
 
 pub use config::DmpConfig;
 pub use dmp::{Dmp, DmpParams, Rollout};

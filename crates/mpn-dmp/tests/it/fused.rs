@@ -35,7 +35,18 @@ fn var_params(p: &DmpParams) -> ([Var; 3], DmpParams) {
 #[test]
 fn value_equals_rollout_then_trajectory_mse() {
     for dtype in [DType::F32, DType::F64] {
-        for (b, d, k, t) in [(1, 1, 1, 40), (3, 2, 5, 40), (17, 7, 25, 100)] {
+        // D = 5…8 take the fixed-size residual kernels, the others the general one; odd T
+        // leave a partial chunk of steps; 40 × 7 × 400 spans several blocks.
+        for (b, d, k, t) in [
+            (1, 1, 1, 40),
+            (3, 2, 5, 40),
+            (17, 7, 25, 100),
+            (5, 5, 4, 37),
+            (6, 6, 3, 41),
+            (4, 8, 5, 30),
+            (3, 9, 2, 21),
+            (40, 7, 25, 400),
+        ] {
             let m = dmp(DmpConfig::new(d, k, t, 1.0 / t as f64), dtype);
             let p = random_params(&m, b, 11, 30.0, dtype);
             let y = target(b, t, d, 12, dtype);
@@ -56,12 +67,16 @@ fn value_equals_rollout_then_trajectory_mse() {
 
 #[test]
 fn gradients_equal_the_unfused_path() {
-    // D = 7 takes the fixed-size kernel, D = 3 the general one.
+    // D = 5…8 take the fixed-size kernels, D = 3 the general one; 40 × 7 × 400 spans
+    // several blocks.
     for (dtype, (b, d, k, t)) in [
         (DType::F32, (5, 3, 8, 60)),
         (DType::F64, (5, 3, 8, 60)),
         (DType::F32, (4, 7, 6, 50)),
         (DType::F64, (4, 7, 6, 50)),
+        (DType::F32, (3, 5, 4, 33)),
+        (DType::F64, (3, 8, 4, 33)),
+        (DType::F32, (40, 7, 25, 400)),
     ] {
         let m = dmp(DmpConfig::new(d, k, t, 1.0 / t as f64), dtype);
         let (vars, p) = var_params(&random_params(&m, b, 21, 40.0, dtype));
@@ -89,6 +104,67 @@ fn gradients_equal_the_unfused_path() {
             assert!(e < tol, "{dtype:?} input {i}: relative error {e:e}");
         }
     }
+}
+
+#[test]
+fn results_are_the_same_bits_on_every_call() {
+    // Several blocks, run on however many threads candle has.
+    let m = dmp(DmpConfig::new(7, 25, 400, 1.0 / 400.0), DType::F32);
+    let (vars, p) = var_params(&random_params(&m, 40, 61, 40.0, DType::F32));
+    let y = target(40, 400, 7, 62, DType::F32);
+    let run = || {
+        let loss = m
+            .rollout_mse(&p, &y, Some(&[1.0, 2.0, 0.5, 1.0, 1.0, 3.0, 1.0]))
+            .unwrap();
+        let grads = loss.backward().unwrap();
+        let mut bits = vec![(scalar(&loss) as f32).to_bits()];
+        for v in &vars {
+            let g = grads.get(v.as_tensor()).unwrap().flatten_all().unwrap();
+            bits.extend(g.to_vec1::<f32>().unwrap().iter().map(|x| x.to_bits()));
+        }
+        bits
+    };
+    let first = run();
+    for _ in 0..3 {
+        assert!(run() == first, "a repeated call changed some bits");
+    }
+}
+
+#[test]
+fn without_gradients_the_loss_is_the_same() {
+    // No input tracks a gradient: the op skips the backward product, not the loss.
+    let m = dmp(DmpConfig::new(7, 8, 90, 1.0 / 90.0), DType::F32);
+    let p = random_params(&m, 20, 81, 20.0, DType::F32);
+    let (_, q) = var_params(&p);
+    let y = target(20, 90, 7, 82, DType::F32);
+    let plain = scalar(&m.rollout_mse(&p, &y, None).unwrap());
+    let tracked = scalar(&m.rollout_mse(&q, &y, None).unwrap());
+    assert_eq!(plain.to_bits(), tracked.to_bits());
+}
+
+#[test]
+fn loss_sums_long_trajectories_accurately_in_f32() {
+    // The loss reduces T = 2000 squares per row in f32 (in two accumulators) before f64:
+    // compare with the same f32 trajectory reduced entirely in f64.
+    let (b, d, k, t) = (3, 7, 10, 2000);
+    let m = dmp(DmpConfig::new(d, k, t, 1.0 / t as f64), DType::F32);
+    let p = random_params(&m, b, 71, 30.0, DType::F32);
+    let y = target(b, t, d, 72, DType::F32);
+    let traj = m.rollout(&p).unwrap().to_dtype(DType::F64).unwrap();
+    let reference = scalar(
+        &(traj - y.to_dtype(DType::F64).unwrap())
+            .unwrap()
+            .sqr()
+            .unwrap()
+            .mean_all()
+            .unwrap(),
+    );
+    let fused = scalar(&m.rollout_mse(&p, &y, None).unwrap());
+    let e = (fused - reference).abs() / reference;
+    assert!(
+        e < 1e-6,
+        "fused f32 {fused} vs f64-reduced {reference}: {e:e}"
+    );
 }
 
 #[test]
