@@ -1,6 +1,10 @@
 //! Criterion benches: operator rollout forward, forward + MSE + backward (unfused
-//! `rollout` + `trajectory_mse`, and the fused `Dmp::rollout_mse`), swept over batch and
+//! `rollout` + `trajectory_mse`, and the fused `Dmp::rollout_mse`) and the fused op's two
+//! matrix products alone (`Dmp::rollout_mse_gemms`, its GEMM limit), swept over batch and
 //! steps (7 DOFs, 25 basis functions), plus the step-wise reference at one size.
+//!
+//! Set `RAYON_NUM_THREADS` (e.g. to the core count): without it candle 0.11 re-reads
+//! /proc/cpuinfo on every CPU matmul and the fused op falls back to one block per thread.
 
 use candle_core::{DType, Device, Tensor, Var};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -60,6 +64,9 @@ fn bench(c: &mut Criterion) {
                     let loss = dmp.rollout_mse(&p, &target, None).unwrap();
                     loss.backward().unwrap()
                 })
+            });
+            group.bench_function(BenchmarkId::new("fused_gemms", &id), |bench| {
+                bench.iter(|| dmp.rollout_mse_gemms(b, false).unwrap())
             });
             if b == 256 && steps == 400 {
                 group.sample_size(10);

@@ -1,7 +1,10 @@
 //! Times the operator rollout at 256 × 7 × 25 × 400 (forward; forward + trajectory-MSE loss +
 //! backward to y0, g and w, both unfused (`rollout` + `trajectory_mse`) and fused
-//! (`Dmp::rollout_mse`)) and the step-wise integrator; prints medians over repeated runs
-//! after warm-up.
+//! (`Dmp::rollout_mse`)), the fused op's two matrix products alone (its GEMM limit,
+//! `Dmp::rollout_mse_gemms`, per block as the op calls them and as two whole-batch calls)
+//! and the step-wise integrator; prints medians over repeated runs after warm-up. The
+//! measurements other than the step-wise one are interleaved run by run, so a change in
+//! machine load shifts them together and their ratios stay comparable.
 //!
 //! `cargo run --release -p mpn-dmp --example bench -- --json`
 
@@ -39,22 +42,34 @@ struct Args {
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-fn median_ms(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
-    for _ in 0..5 {
-        f()?;
+/// Medians (ms) of each of `fs`, run round-robin: 5 warm-up rounds, then `runs` timed ones.
+fn interleaved_medians(runs: usize, fs: &mut [&mut dyn FnMut() -> Result<()>]) -> Result<Vec<f64>> {
+    let mut t = vec![Vec::with_capacity(runs); fs.len()];
+    for round in 0..runs + 5 {
+        for (f, t) in fs.iter_mut().zip(&mut t) {
+            let start = Instant::now();
+            f()?;
+            if round >= 5 {
+                t.push(start.elapsed().as_secs_f64() * 1e3);
+            }
+        }
     }
-    let mut t = Vec::with_capacity(runs);
-    for _ in 0..runs {
-        let start = Instant::now();
-        f()?;
-        t.push(start.elapsed().as_secs_f64() * 1e3);
-    }
-    t.sort_by(f64::total_cmp);
-    Ok(t[t.len() / 2])
+    Ok(t.into_iter()
+        .map(|mut t| {
+            t.sort_by(f64::total_cmp);
+            t[t.len() / 2]
+        })
+        .collect())
 }
 
 fn main() -> Result<()> {
     let a = Args::parse();
+    // As `xtask` does: candle 0.11 re-reads /proc/cpuinfo on every CPU matmul unless
+    // RAYON_NUM_THREADS is set. Set before any tensor work, while this is the only thread.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    }
     let dev = Device::Cpu;
     let cfg = DmpConfig::new(a.dofs, a.basis, a.steps, 1.0 / a.steps as f64);
     let mut dmp = Dmp::new(cfg, &dev, DType::F32)?;
@@ -75,11 +90,11 @@ fn main() -> Result<()> {
         w.as_tensor().clone(),
     );
     let target = Tensor::zeros((b, a.steps, d), DType::F32, &dev)?;
-    let forward = median_ms(a.runs, || {
+    let mut forward = || -> Result<()> {
         dmp.rollout(&p)?;
         Ok(())
-    })?;
-    let forward_backward = median_ms(a.runs, || {
+    };
+    let mut forward_backward = || -> Result<()> {
         let y = dmp.rollout(&p)?;
         let loss = trajectory_mse(&y, &target, None)?;
         let grads = loss.backward()?;
@@ -88,22 +103,44 @@ fn main() -> Result<()> {
             "no gradient for the weights"
         );
         Ok(())
-    })?;
-    let fused_forward = median_ms(a.runs, || {
+    };
+    let mut fused_forward = || -> Result<()> {
         dmp.rollout_mse(&p, &target, None)?;
         Ok(())
-    })?;
-    let fused_forward_backward = median_ms(a.runs, || {
+    };
+    let mut fused_forward_backward = || -> Result<()> {
         let grads = dmp.rollout_mse(&p, &target, None)?.backward()?;
         for v in [&y0, &g, &w] {
             anyhow::ensure!(grads.get(v.as_tensor()).is_some(), "missing a gradient");
         }
         Ok(())
-    })?;
-    let stepwise = median_ms(a.runs.min(20), || {
-        dmp.rollout_stepwise(&p)?;
-        Ok(())
-    })?;
+    };
+    let mut gemm = || Ok(dmp.rollout_mse_gemms(b, false)?);
+    let mut gemm_whole = || Ok(dmp.rollout_mse_gemms(b, true)?);
+    let m = interleaved_medians(
+        a.runs,
+        &mut [
+            &mut forward,
+            &mut forward_backward,
+            &mut fused_forward,
+            &mut fused_forward_backward,
+            &mut gemm,
+            &mut gemm_whole,
+        ],
+    )?;
+    let [forward, forward_backward, fused_forward, fused_forward_backward, gemm, gemm_whole] =
+        m[..]
+    else {
+        unreachable!("one median per measurement")
+    };
+    let limit_ratio = fused_forward_backward / gemm;
+    let stepwise = interleaved_medians(
+        a.runs.min(20),
+        &mut [&mut || -> Result<()> {
+            dmp.rollout_stepwise(&p)?;
+            Ok(())
+        }],
+    )?[0];
     if a.json {
         println!(
             "{}",
@@ -112,7 +149,8 @@ fn main() -> Result<()> {
                 "forward_ms": forward, "forward_backward_ms": forward_backward,
                 "fused_forward_ms": fused_forward,
                 "fused_forward_backward_ms": fused_forward_backward,
-                "stepwise_forward_ms": stepwise,
+                "gemm_ms": gemm, "gemm_whole_ms": gemm_whole, "limit_ratio": limit_ratio,
+                "stepwise_forward_ms": stepwise, "threads": candle_core::utils::get_num_threads(),
             })
         );
     } else {
@@ -121,6 +159,8 @@ fn main() -> Result<()> {
         println!("  operator forward+backward  {forward_backward:8.3} ms");
         println!("  fused rollout_mse forward  {fused_forward:8.3} ms");
         println!("  fused rollout_mse fwd+bwd  {fused_forward_backward:8.3} ms");
+        println!("  its GEMMs alone (blocked)  {gemm:8.3} ms   limit ratio {limit_ratio:.2}");
+        println!("  its GEMMs alone (whole)    {gemm_whole:8.3} ms");
         println!("  step-wise forward          {stepwise:8.3} ms");
     }
     Ok(())

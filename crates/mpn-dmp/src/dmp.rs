@@ -279,6 +279,26 @@ impl Dmp {
             .apply_op3(&p.goal.contiguous()?, &p.weights.contiguous()?, op)?)
     }
 
+    /// Runs only the two matrix products of [`Dmp::rollout_mse`] with its backward pass, for
+    /// a batch of `batch`, on zero inputs: the GEMM limit of the fused op, for benchmarks
+    /// (`limit_ratio` = fused forward + backward time / this time).
+    ///
+    /// With `whole = false` the products are called exactly as the fused op calls them (per
+    /// block of the batch, same routine, shapes, layouts and threads); with `whole = true`
+    /// as one call each over the whole batch, as an unblocked implementation would. CPU
+    /// only.
+    pub fn rollout_mse_gemms(&self, batch: usize, whole: bool) -> Result<()> {
+        if batch == 0 {
+            return Err(DmpError::Shape {
+                what: "batch",
+                expected: "a batch of at least one".into(),
+                got: vec![batch],
+            });
+        }
+        let op = (&self.position_op, &self.position_op_t);
+        Ok(crate::limit::gemms(op, batch, &self.cfg, whole)?)
+    }
+
     /// Integrates step by step (semi-implicit Euler, see the crate docs) with candle tensor
     /// ops, one step after another: the reference the operator is tested against, and the
     /// form to start from for online use. Differentiable. Returns positions and velocities.

@@ -6,6 +6,7 @@ mod dmp;
 mod error;
 mod fused;
 mod kernel;
+mod limit;
 mod loss;
 mod operator;
 mod schedule;

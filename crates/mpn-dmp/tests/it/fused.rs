@@ -143,6 +143,18 @@ fn without_gradients_the_loss_is_the_same() {
 }
 
 #[test]
+fn gemm_limit_runs_and_rejects_an_empty_batch() {
+    let m = dmp(DmpConfig::new(7, 5, 50, 0.02), DType::F64);
+    for whole in [false, true] {
+        m.rollout_mse_gemms(33, whole).unwrap();
+    }
+    assert!(matches!(
+        m.rollout_mse_gemms(0, false),
+        Err(DmpError::Shape { what: "batch", .. })
+    ));
+}
+
+#[test]
 fn loss_sums_long_trajectories_accurately_in_f32() {
     // The loss reduces T = 2000 squares per row in f32 (in two accumulators) before f64:
     // compare with the same f32 trajectory reduced entirely in f64.
