@@ -62,6 +62,30 @@ fn median_ms(dev: &Device, runs: usize, mut f: impl FnMut() -> Result<()>) -> Re
     Ok(t[t.len() / 2])
 }
 
+/// Medians (ms) of each of `fs`, run round-robin on the CPU (3 warm-up rounds, then `runs`
+/// timed ones), so that a change in machine load shifts all of them together.
+fn interleaved_medians_ms(
+    runs: usize,
+    fs: &mut [&mut dyn FnMut() -> Result<()>],
+) -> Result<Vec<f64>> {
+    let mut t = vec![Vec::with_capacity(runs.max(1)); fs.len()];
+    for round in 0..runs.max(1) + 3 {
+        for (f, t) in fs.iter_mut().zip(&mut t) {
+            let s = Instant::now();
+            f()?;
+            if round >= 3 {
+                t.push(s.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    Ok(t.into_iter()
+        .map(|mut t| {
+            t.sort_by(f64::total_cmp);
+            t[t.len() / 2]
+        })
+        .collect())
+}
+
 /// FLOPs of one forward pass of the paper model's convolutions and linear layers (the
 /// backward pass is counted as twice the forward).
 fn model_flops(cfg: &RunConfig, b: usize) -> f64 {
@@ -110,14 +134,26 @@ pub fn run(a: Args) -> Result<()> {
     let target = Tensor::zeros((256, 400, 7), DType::F32, &dev)?;
     let dmp_forward_ms = median_ms(&dev, a.runs, || Ok(dmp.rollout(&p).map(|_| ())?))?;
     // Loss forward and the gradients of y0, g and w, through the fused rollout + MSE op
-    // (what training uses).
-    let dmp_forward_backward_ms = median_ms(&dev, a.runs, || {
+    // (what training uses), interleaved run by run with its two matrix products alone
+    // (CPU only), so that their ratio compares timings taken under the same load.
+    let mut fused = || -> Result<()> {
         let grads = dmp.rollout_mse(&p, &target, None)?.backward()?;
         for v in [&y0, &g, &wts] {
             anyhow::ensure!(grads.get(v.as_tensor()).is_some(), "missing a DMP gradient");
         }
         Ok(())
-    })?;
+    };
+    let (dmp_forward_backward_ms, dmp_gemm) = if dev.is_cpu() {
+        let mut blocked = || Ok(dmp.rollout_mse_gemms(256, false)?);
+        let mut whole = || Ok(dmp.rollout_mse_gemms(256, true)?);
+        let m = interleaved_medians_ms(a.runs, &mut [&mut fused, &mut blocked, &mut whole])?;
+        (m[0], Some((m[1], m[2])))
+    } else {
+        (median_ms(&dev, a.runs, fused)?, None)
+    };
+    let dmp_gemm_ms = dmp_gemm.map(|g| g.0);
+    let dmp_gemm_whole_ms = dmp_gemm.map(|g| g.1);
+    let dmp_limit_ratio = dmp_gemm_ms.map(|g| dmp_forward_backward_ms / g);
 
     // Data generation (demonstration + render + sentence) and rendering, paper settings.
     let mut data_cfg = DataPreset::paper().config(0);
@@ -202,6 +238,9 @@ pub fn run(a: Args) -> Result<()> {
     let out = serde_json::json!({
         "dmp_forward_ms": dmp_forward_ms,
         "dmp_forward_backward_ms": dmp_forward_backward_ms,
+        "dmp_gemm_ms": dmp_gemm_ms,
+        "dmp_gemm_whole_ms": dmp_gemm_whole_ms,
+        "dmp_limit_ratio": dmp_limit_ratio,
         "gen_demos_per_s": gen_demos_per_s,
         "render_ms": render_ms,
         "train_samples_per_s": train_samples_per_s,
