@@ -238,9 +238,11 @@ impl Dmp {
     /// all ones), returned as a scalar (rank-0) tensor.
     ///
     /// Differentiable with respect to `y0`, `goal` and `weights`; `target` is a constant.
-    /// On the CPU the backward pass computes the input gradients directly as `Aᵀ r` (A the
-    /// rollout operator, r the weighted residual; see the crate docs), so the trajectory
-    /// never enters the autograd graph. On other devices it falls back to the unfused
+    /// On the CPU the forward pass, when any of the three needs a gradient, also computes
+    /// the input gradients directly as `Aᵀ r` (A the rollout operator, r the weighted
+    /// residual; see the crate docs) and the backward pass only scales them, so the
+    /// trajectory never enters the autograd graph. Binaries should set `RAYON_NUM_THREADS`
+    /// (see the crate docs). On other devices it falls back to the unfused
     /// [`Dmp::rollout`] + [`trajectory_mse`] (plain tensor ops, same values).
     pub fn rollout_mse(
         &self,
@@ -262,17 +264,39 @@ impl Dmp {
             return trajectory_mse(&self.rollout(p)?, target, Some(&dof_weights));
         }
         let op = RolloutMse {
+            op: self.position_op.clone(),
             op_t: self.position_op_t.clone(),
             target: target.detach().to_dtype(self.dtype)?.contiguous()?,
             dof_weights,
             batch: b,
             dofs: d,
             basis: k,
-            residual: Default::default(),
+            needs_grad: p.y0.track_op() || p.goal.track_op() || p.weights.track_op(),
+            grads: Default::default(),
         };
         Ok(p.y0
             .contiguous()?
             .apply_op3(&p.goal.contiguous()?, &p.weights.contiguous()?, op)?)
+    }
+
+    /// Runs only the two matrix products of [`Dmp::rollout_mse`] with its backward pass, for
+    /// a batch of `batch`, on zero inputs: the GEMM limit of the fused op, for benchmarks
+    /// (`limit_ratio` = fused forward + backward time / this time).
+    ///
+    /// With `whole = false` the products are called exactly as the fused op calls them (per
+    /// block of the batch, same routine, shapes, layouts and threads); with `whole = true`
+    /// as one call each over the whole batch, as an unblocked implementation would. CPU
+    /// only.
+    pub fn rollout_mse_gemms(&self, batch: usize, whole: bool) -> Result<()> {
+        if batch == 0 {
+            return Err(DmpError::Shape {
+                what: "batch",
+                expected: "a batch of at least one".into(),
+                got: vec![batch],
+            });
+        }
+        let op = (&self.position_op, &self.position_op_t);
+        Ok(crate::limit::gemms(op, batch, &self.cfg, whole)?)
     }
 
     /// Integrates step by step (semi-implicit Euler, see the crate docs) with candle tensor

@@ -1,12 +1,15 @@
 #![doc = include_str!("../README.md")]
 
+mod block;
 mod config;
 mod dmp;
 mod error;
 mod fused;
 mod kernel;
+mod limit;
 mod loss;
 mod operator;
+mod schedule;
 
 pub use config::DmpConfig;
 pub use dmp::{Dmp, DmpParams, Rollout};
