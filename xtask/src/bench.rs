@@ -3,7 +3,12 @@
 //! Sizes: DMP 256 × 7 × 25 × 400; data generation and rendering on the paper preset's
 //! settings; a training step of the paper preset's model at its batch size on synthetic
 //! data; 1024² f32 matmul as the machine's reference; evaluation episodes (render, policy
-//! with MC passes, physics) with an untrained paper-preset MPN.
+//! with MC passes, physics) with an untrained paper-preset MPN; and the full default
+//! evaluation of the shipped checkpoint (`eval_wall_s`).
+//!
+//! Ratios that compare with a limit are taken in the same run: `dmp_limit_ratio` (the fused
+//! DMP loss against its two matrix products alone, interleaved) and `train_vs_matmul`
+//! (`train_step_gflops / matmul_gflops`).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -42,6 +47,10 @@ pub struct Args {
     /// generation, rendering and evaluation follows the model's image size).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// Skip `eval_wall_s`, the full default evaluation of the shipped checkpoint
+    /// (`cargo xtask eval`'s 6 × 500 episodes and 200 × 30 MC passes; about a minute).
+    #[arg(long)]
+    no_full_eval: bool,
 }
 
 /// Median wall time of `f` in ms; waits for `dev` (a no-op on the CPU) so asynchronous
@@ -235,6 +244,21 @@ pub fn run(a: Args) -> Result<()> {
     let eval_episodes_per_s = episodes as f64 / report.wall_s;
     let _ = std::fs::remove_dir_all(&tmp);
 
+    // The full default evaluation (`cargo xtask eval` with no arguments) of the shipped
+    // checkpoint, the figure the evaluation target is stated in.
+    let shipped = workspace_root().join("assets/checkpoints/mpn");
+    let eval_wall_s = if a.no_full_eval || !shipped.join("model.safetensors").is_file() {
+        None
+    } else {
+        let policy = mpn_train::MpnPolicy::load_on(&shipped, &dev)?;
+        let opts = EvalOptions {
+            checkpoint: shipped.display().to_string(),
+            camera: policy.camera().clone(),
+            ..EvalOptions::default()
+        };
+        Some(evaluate(&policy, &opts, &NoProgress)?.wall_s)
+    };
+
     let out = serde_json::json!({
         "dmp_forward_ms": dmp_forward_ms,
         "dmp_forward_backward_ms": dmp_forward_backward_ms,
@@ -246,7 +270,9 @@ pub fn run(a: Args) -> Result<()> {
         "train_samples_per_s": train_samples_per_s,
         "train_step_gflops": train_step_gflops,
         "matmul_gflops": matmul_gflops,
+        "train_vs_matmul": train_step_gflops / matmul_gflops,
         "eval_episodes_per_s": eval_episodes_per_s,
+        "eval_wall_s": eval_wall_s,
         "threads": threads,
     });
     print_line(&out.to_string());
