@@ -54,7 +54,7 @@ use crate::records::{
 use crate::scenario::{
     scenario, uncertainty_scenario_in, EvalCondition, Scenario, UncertaintyScenario,
 };
-use crate::stats::{auroc, goal_spread};
+use crate::stats::goal_spread;
 use crate::{EvalError, Result};
 
 /// Version of the evaluation protocol (conditions, seeding, metrics); recorded in reports.
@@ -374,18 +374,9 @@ fn run_uncertainty<P: Policy + ?Sized>(
         bar.inc(obs.len() as u64);
         start = end;
     }
-    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
-    Ok(UncertaintyReport {
-        mc_samples: k,
-        scenes: m,
-        valid_goal_std_mean: mean(&valid),
-        invalid_goal_std_mean: mean(&invalid),
-        auroc_invalid: auroc(&invalid, &valid),
-        non_finite,
-        valid_goal_std: valid,
-        invalid_goal_std: invalid,
-        per_scene,
-    })
+    Ok(UncertaintyReport::from_spreads(
+        k, m, valid, invalid, non_finite, per_scene,
+    ))
 }
 
 /// Evaluates `policy`: every condition of `opts.conditions` (`opts.episodes` scenarios

@@ -3,7 +3,6 @@
 //! uncertainty figures recomputed from them, timings summed.
 
 use crate::records::{summarize_condition, ConditionMap, EvalReport, Timing, UncertaintyReport};
-use crate::stats::auroc;
 use crate::{EvalError, Result};
 
 fn bad(message: String) -> EvalError {
@@ -81,7 +80,6 @@ pub fn merge_reports(parts: &[EvalReport]) -> Result<EvalReport> {
     let valid: Vec<f64> = scenes.iter().filter_map(|s| s.valid).collect();
     let invalid: Vec<f64> = scenes.iter().filter_map(|s| s.invalid).collect();
     let non_finite = parts.iter().map(|p| p.uncertainty.non_finite).sum();
-    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
     let sum = |f: fn(&Timing) -> f64| parts.iter().map(|p| f(&p.timing)).sum::<f64>();
     let condition_episodes = episodes.len() as f64;
     let condition_s = sum(|t| t.scenes_s + t.policy_s + t.physics_s);
@@ -89,17 +87,14 @@ pub fn merge_reports(parts: &[EvalReport]) -> Result<EvalReport> {
         checkpoint: first.checkpoint.clone(),
         seed: first.seed,
         conditions: ConditionMap(conditions),
-        uncertainty: UncertaintyReport {
-            mc_samples: first.uncertainty.mc_samples,
-            scenes: first.uncertainty.scenes,
-            valid_goal_std_mean: mean(&valid),
-            invalid_goal_std_mean: mean(&invalid),
-            auroc_invalid: auroc(&invalid, &valid),
+        uncertainty: UncertaintyReport::from_spreads(
+            first.uncertainty.mc_samples,
+            first.uncertainty.scenes,
+            valid,
+            invalid,
             non_finite,
-            valid_goal_std: valid,
-            invalid_goal_std: invalid,
-            per_scene: Vec::new(),
-        },
+            Vec::new(),
+        ),
         wall_s: parts.iter().map(|p| p.wall_s).sum(),
         eval_version: first.eval_version,
         camera: first.camera.clone(),

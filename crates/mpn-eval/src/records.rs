@@ -219,6 +219,32 @@ pub struct UncertaintyReport {
     pub per_scene: Vec<SceneSpread>,
 }
 
+impl UncertaintyReport {
+    /// The figures of `valid` and `invalid` spreads (finite ones, scene order): their means
+    /// and the AUROC of the spread as a detector of invalid commands.
+    pub fn from_spreads(
+        mc_samples: usize,
+        scenes: usize,
+        valid: Vec<f64>,
+        invalid: Vec<f64>,
+        non_finite: usize,
+        per_scene: Vec<SceneSpread>,
+    ) -> UncertaintyReport {
+        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        UncertaintyReport {
+            mc_samples,
+            scenes,
+            valid_goal_std_mean: mean(&valid),
+            invalid_goal_std_mean: mean(&invalid),
+            auroc_invalid: crate::stats::auroc(&invalid, &valid),
+            non_finite,
+            valid_goal_std: valid,
+            invalid_goal_std: invalid,
+            per_scene,
+        }
+    }
+}
+
 /// One uncertainty scene's spreads (sharded runs).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SceneSpread {

@@ -31,7 +31,7 @@
 
 use std::collections::BTreeSet;
 
-use mpn_sim::{BowlKind, Color, Condition, Shape, Size};
+use mpn_sim::{BowlKind, Condition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -597,19 +597,8 @@ pub fn describe_with_typo<R: Rng + ?Sized>(
     let mut ins = describe(kinds, target, None, Split::Train, rng)?;
     let words: Vec<&str> = ins.text.split(' ').collect();
     let object = object_words(&words, |_| false);
-    let feature_word = |w: &str| {
-        Color::ALL
-            .iter()
-            .any(|&c| color_words(c).words().any(|x| x == w))
-            || Size::ALL
-                .iter()
-                .any(|&s| size_words(s).words().any(|x| x == w))
-            || Shape::ALL
-                .iter()
-                .any(|&s| shape_words(s).words().any(|x| x == w))
-    };
     let slots: Vec<usize> = (0..words.len())
-        .filter(|&i| !object[i] && feature_word(words[i]))
+        .filter(|&i| !object[i] && parse::is_feature_word(words[i]))
         .collect();
     let bad = |message: String| DataError::InvalidArgument {
         what: "typo",

@@ -6,9 +6,8 @@ use mpn_sim::{Color, Shape, Size};
 
 use super::words::{color_words, shape_words, size_words, COLOR_MODIFIERS, OBJECTS};
 
-/// Whether `w` is an adjective of the generator's colour, size or shape lexicons, or a
-/// colour modifier (`dark`).
-fn is_adjective(w: &str) -> bool {
+/// Whether `w` is a word of the generator's colour, size or shape lexicons.
+pub(crate) fn is_feature_word(w: &str) -> bool {
     Color::ALL
         .iter()
         .any(|&c| color_words(c).words().any(|x| x == w))
@@ -18,7 +17,11 @@ fn is_adjective(w: &str) -> bool {
         || Shape::ALL
             .iter()
             .any(|&s| shape_words(s).words().any(|x| x == w))
-        || COLOR_MODIFIERS.words().any(|x| x == w)
+}
+
+/// Whether `w` is a feature word or a colour modifier (`dark`).
+fn is_adjective(w: &str) -> bool {
+    is_feature_word(w) || COLOR_MODIFIERS.words().any(|x| x == w)
 }
 
 /// For each word of `words`, whether it describes the carried object: an object noun of
