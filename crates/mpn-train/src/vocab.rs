@@ -173,14 +173,16 @@ impl Language {
             }
         }
         let corrector = spec.correct_typos.then(|| {
-            // Ties go to bowl-feature words first (a typo in "the rde bowl" is more likely
-            // `red` than `and`), then to the generator's other words.
-            let features: Vec<String> = feature_words()
-                .into_iter()
-                .chain(lexicon.words().map(str::to_string))
-                .collect();
+            // Ties go to the generator's bowl-feature words first (a typo in "the rde bowl"
+            // is more likely `red` than `and`, "grean" more likely `green` than the
+            // lexicon's `great`), then to the rest of the grounded lexicon, then to the
+            // generator's other words.
+            let lexicon_words: Vec<String> = lexicon.words().map(str::to_string).collect();
             let others: Vec<String> = mpn_data::instruct::vocabulary().into_iter().collect();
-            Corrector::with_tiers(glove.words().iter().cloned(), [features, others])
+            Corrector::with_tiers(
+                glove.words().iter().cloned(),
+                [feature_words(), lexicon_words, others],
+            )
         });
         Ok(Self {
             glove,

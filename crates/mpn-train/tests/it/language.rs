@@ -54,6 +54,8 @@ fn typos_are_corrected_and_real_words_never_are() {
         ("crimsn", "crimson"),
         ("bowll", "bowl"),
         ("rnd", "red"),
+        ("grean", "green"),
+        ("purpel", "purple"),
     ] {
         let e = id(&format!("put it in the {typo} bowl"));
         assert_eq!(
