@@ -1,9 +1,10 @@
 """The done-when check: mpn.evaluate of the shipped checkpoint is cargo xtask eval's report.
 
 The xtask binary is ``$MPN_XTASK`` when set (CI points it at the ``target/debug/xtask`` the
-Rust tests built), else ``cargo run -p xtask``. The whole report must match, timings and the
-label aside — for the native path (``MpnPolicy`` handed to evaluate) and for the Python
-callback path (a plain Python object delegating to it).
+Rust tests built), else ``cargo run -p xtask``. The whole report must match — timings, the
+label and the failure animations ``xtask eval`` lists beside it aside — for the native path
+(``MpnPolicy`` handed to evaluate) and for the Python callback path (a plain Python object
+delegating to it).
 """
 
 import json
@@ -38,7 +39,9 @@ def xtask_report(root, tmp_path):
 
 
 def comparable(report):
-    return {k: v for k, v in report.items() if k not in ("wall_s", "timing", "checkpoint")}
+    # `failure_gifs` is what `xtask eval` adds beside the report (animations it wrote).
+    return {k: v for k, v in report.items()
+            if k not in ("wall_s", "timing", "checkpoint", "failure_gifs")}
 
 
 class Delegating:

@@ -237,8 +237,8 @@ impl MpnPolicy {
 /// Most stacked rows (observations × passes) per batched MC-dropout forward pass.
 pub const MC_ROWS: usize = 256;
 
-/// A 64-bit digest of an observation (image, sentence, start configuration): FNV-1a, fixed
-/// across platforms and runs.
+/// A 64-bit digest of an observation (image, sentence, start configuration at f32): FNV-1a,
+/// fixed across platforms and runs.
 fn observation_key(o: &Observation<'_>) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     let mut eat = |bytes: &[u8]| {
@@ -249,8 +249,10 @@ fn observation_key(o: &Observation<'_>) -> u64 {
     eat(o.image);
     eat(&[0xff]);
     eat(o.sentence.as_bytes());
+    // At f32, the precision observations reach a Python policy with (`obs["joints"]`), so a
+    // policy that hands them back to this one gets the same masks as the native path.
     for q in o.start_joints {
-        eat(&q.to_le_bytes());
+        eat(&(q as f32).to_le_bytes());
     }
     h
 }
