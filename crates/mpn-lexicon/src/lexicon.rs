@@ -5,6 +5,9 @@ use std::path::{Path, PathBuf};
 
 use crate::{LexiconError, Result};
 
+/// Largest |a*| or |b*| a lexicon colour may have (sRGB spans about −108…98).
+pub const LAB_AB_MAX: f32 = 128.0;
+
 const SHIPPED_TSV: &str = include_str!("../../../assets/lexicon/grounded.tsv");
 const SHIPPED_OOV_TSV: &str = include_str!("../../../assets/lexicon/grounded_oov.tsv");
 
@@ -162,6 +165,20 @@ impl GroundedLexicon {
                     })
             };
             let lab = match (num(1)?, num(2)?, num(3)?) {
+                // CIELAB of any sRGB colour lies well inside these bounds; values far
+                // outside them make CIEDE2000 overflow to NaN.
+                (Some(l), Some(a), Some(b))
+                    if !(0.0..=100.0).contains(&l)
+                        || !(-LAB_AB_MAX..=LAB_AB_MAX).contains(&a)
+                        || !(-LAB_AB_MAX..=LAB_AB_MAX).contains(&b) =>
+                {
+                    return Err(bad(
+                        n,
+                        format!(
+                            "colour of `{word}` is not CIELAB: L* {l} must be in 0…100, a* {a} and b* {b} in ±{LAB_AB_MAX}"
+                        ),
+                    ));
+                }
                 (Some(l), Some(a), Some(b)) => Some([l, a, b]),
                 (None, None, None) => None,
                 _ => return Err(bad(n, format!("`{word}` has a partial colour"))),

@@ -24,7 +24,7 @@ mod lexicon;
 
 pub use error::{LexiconError, Result};
 pub use features::{delta_e2000, grounded_dim, srgb_to_lab, Grounding};
-pub use lexicon::{Degree, GroundedEntry, GroundedLexicon, ShapeClass};
+pub use lexicon::{Degree, GroundedEntry, GroundedLexicon, ShapeClass, LAB_AB_MAX};
 
 #[cfg(test)]
 mod tests {
@@ -77,5 +77,43 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("x.tsv:1"), "{e}");
+    }
+
+    /// Found by the `lexicon` fuzz target: b* = 30278.2 was accepted and CIEDE2000 gave NaN.
+    #[test]
+    fn colours_outside_cielab_are_refused_and_the_extremes_stay_finite() {
+        for (row, what) in [
+            ("navy\t20\t10\t30278.2", "b*"),
+            ("navy\t-1\t10\t-40", "L*"),
+            ("navy\t20\t-129\t-40", "a*"),
+        ] {
+            let bad = TSV.replace("navy\t20\t10\t-40", row);
+            let e = GroundedLexicon::default()
+                .extend_from_tsv(&bad, Path::new("lex.tsv"), true)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("lex.tsv:4") && e.contains(what), "{e}");
+        }
+        let g = Grounding {
+            anchors: vec![[215, 40, 40], [40, 80, 215]],
+            scale: 4.0,
+        };
+        for (l, a, b) in [
+            (0, -128, -128),
+            (100, 128, 128),
+            (0, 128, -128),
+            (100, -128, 128),
+        ] {
+            let row = format!("navy\t{l}\t{a}\t{b}");
+            let mut lex = GroundedLexicon::default();
+            lex.extend_from_tsv(
+                &TSV.replace("navy\t20\t10\t-40", &row),
+                Path::new("t"),
+                true,
+            )
+            .unwrap();
+            let f = g.features(lex.get("navy"));
+            assert!(f.iter().all(|v| v.is_finite()), "{row}: {f:?}");
+        }
     }
 }
