@@ -5,13 +5,14 @@
 //! A word names a feature when it is one of the instruction generator's synonyms (the
 //! words the policy was trained on) or when the grounded lexicon knows it
 //! ([`mpn_lexicon::GroundedLexicon::shipped`]): a size polarity, a shape class, or a survey
-//! colour, read as the nearest bowl colour in CIEDE2000 (both of the two nearest when the
-//! second is less than [`AMBIGUOUS_COLOR_RATIO`] times as far: `purple` is between pink and
-//! blue). Adjectives right before the carried object's noun (`the red cube`) describe the
+//! colour, read as the nearest bowl colour in CIEDE2000 at equal lightness (hue and chroma,
+//! as the presets' word vectors compare them: [`ColourMetric::Chromatic`]; both of the two
+//! nearest when the second is less than [`AMBIGUOUS_COLOR_RATIO`] times as far: `violet` is
+//! between pink and blue). Adjectives right before the carried object's noun (`the red cube`) describe the
 //! object, not a bowl ([`mpn_data::instruct::object_words`]).
 
 use mpn_data::instruct::{color_words, object_words, shape_words, size_words, NOUNS};
-use mpn_lexicon::{delta_e2000, srgb_to_lab, GroundedLexicon, ShapeClass};
+use mpn_lexicon::{srgb_to_lab, ColourMetric, GroundedLexicon, ShapeClass};
 use mpn_sim::{BowlKind, Color, Condition, Scene, Shape, Size};
 use serde::{Deserialize, Serialize};
 
@@ -98,7 +99,7 @@ fn push_unique<T: PartialEq>(v: &mut Vec<T>, x: T) {
 pub fn nearest_bowl_colors(lab: [f32; 3]) -> Vec<Color> {
     let mut d: Vec<(f32, Color)> = Color::ALL
         .iter()
-        .map(|&c| (delta_e2000(lab, srgb_to_lab(c.rgb())), c))
+        .map(|&c| (ColourMetric::Chromatic.delta_e(lab, srgb_to_lab(c.rgb())), c))
         .collect();
     d.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut out = vec![d[0].1];
@@ -274,6 +275,17 @@ mod tests {
         assert_eq!(enormous.source, ReadingSource::Lexicon);
         let t = parse_target("the biggest one");
         assert_eq!(t.sizes, vec![Size::Large]);
+    }
+
+    #[test]
+    fn lexicon_colours_read_by_hue() {
+        // Dark shades keep their hue's bowl; violet is between the blue and pink bowls.
+        assert_eq!(parse_target("the rust bowl").colors, vec![Color::Red]);
+        assert_eq!(parse_target("the ultramarine bowl").colors, vec![Color::Blue]);
+        let mut violet = parse_target("the violet bowl").colors;
+        violet.sort_by_key(|c| c.index());
+        assert_eq!(violet, vec![Color::Blue, Color::Pink]);
+        assert_eq!(nearest_bowl_colors(srgb_to_lab([194, 0, 120])), vec![Color::Pink]);
     }
 
     #[test]

@@ -86,7 +86,7 @@ pub use encoder::{Activation, NgramCnn, NgramCnnConfig, SentenceEncoder};
 pub use error::{Error, Result};
 pub use glove::{Glove, GloveSource, SUBSET_TENSOR, SUBSET_VECTORS, SUBSET_VOCAB};
 pub use grounded::ground;
-pub use mpn_lexicon::{GroundedLexicon, Grounding};
+pub use mpn_lexicon::{ColourMetric, GroundedLexicon, Grounding};
 pub use spell::{Correction, Corrector};
 pub use tokenizer::{
     Encoding, Tokenizer, TokenizerConfig, UnkVector, MAX_SENTENCE_BYTES, MAX_SENTENCE_LEN,

@@ -5,6 +5,22 @@ use palette::{IntoColor, Lab, Srgb};
 
 use crate::lexicon::{GroundedEntry, ShapeClass};
 
+/// How a colour word's features are measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ColourMetric {
+    /// `L/100` and ΔE₀₀ in full: lightness counts like hue and chroma (the first grounded
+    /// vectors; checkpoints trained with them keep reading them).
+    #[default]
+    Full,
+    /// Hue and chroma only: the feature is `C*/100` instead of `L/100`, and ΔE₀₀ is taken
+    /// at equal lightness. A colour name names a hue; lightness is what "dark" and "light"
+    /// change (a dark blue is still blue), and the bowls' colours differ by hue. With
+    /// lightness counted, a dark pink such as XKCD's *magenta* sits as near the red bowl
+    /// as the pink one.
+    Chromatic,
+}
+
 /// How the grounded part of a word vector is built (see the crate docs).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Grounding {
@@ -12,6 +28,8 @@ pub struct Grounding {
     pub anchors: Vec<[u8; 3]>,
     /// Multiplies the grounded part (GloVe vectors have norm ≈ 5; the features ≈ 1).
     pub scale: f32,
+    /// Whether lightness counts.
+    pub metric: ColourMetric,
 }
 
 /// Grounded features per entry: 7 + number of anchors.
@@ -34,6 +52,17 @@ pub fn delta_e2000(a: [f32; 3], b: [f32; 3]) -> f32 {
     lab(a).difference(lab(b))
 }
 
+impl ColourMetric {
+    /// ΔE₀₀ of two CIELAB colours under this metric: at equal lightness for
+    /// [`ColourMetric::Chromatic`].
+    pub fn delta_e(self, a: [f32; 3], b: [f32; 3]) -> f32 {
+        match self {
+            ColourMetric::Full => delta_e2000(a, b),
+            ColourMetric::Chromatic => delta_e2000([50.0, a[1], a[2]], [50.0, b[1], b[2]]),
+        }
+    }
+}
+
 impl Grounding {
     /// The grounded part `scale · g` of a word's vector (zeros for `None`).
     pub fn features(&self, entry: Option<&GroundedEntry>) -> Vec<f32> {
@@ -43,11 +72,14 @@ impl Grounding {
         };
         if let Some(lab) = e.lab {
             g[0] = 1.0;
-            g[1] = lab[0] / 100.0;
+            g[1] = match self.metric {
+                ColourMetric::Full => lab[0] / 100.0,
+                ColourMetric::Chromatic => lab[1].hypot(lab[2]) / 100.0,
+            };
             g[2] = lab[1] / 100.0;
             g[3] = lab[2] / 100.0;
             for (i, a) in self.anchors.iter().enumerate() {
-                let de = delta_e2000(lab, srgb_to_lab(*a)) / 25.0;
+                let de = self.metric.delta_e(lab, srgb_to_lab(*a)) / 25.0;
                 g[7 + i] = (-0.5 * de * de).exp();
             }
         }

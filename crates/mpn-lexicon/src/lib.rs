@@ -14,6 +14,9 @@
 //! s_i = exp(−(ΔE₀₀(word, anchor_i) / 25)² / 2)
 //! ```
 //!
+//! or, under [`ColourMetric::Chromatic`], chroma `C*/100` in place of `L/100` and ΔE₀₀
+//! taken at equal lightness (hue and chroma decide a colour's class; lightness is a shade)
+//!
 //! that `mpn-lang` appends to a word's GloVe vector, the anchors being colours the caller
 //! cares about (the bowls'). It depends on nothing of mpn: the sentence encoder, the
 //! instruction generator and the evaluation's command reader all read the same lexicon.
@@ -23,7 +26,7 @@ mod features;
 mod lexicon;
 
 pub use error::{LexiconError, Result};
-pub use features::{delta_e2000, grounded_dim, srgb_to_lab, Grounding};
+pub use features::{delta_e2000, grounded_dim, srgb_to_lab, ColourMetric, Grounding};
 pub use lexicon::{Degree, GroundedEntry, GroundedLexicon, ShapeClass, LAB_AB_MAX};
 
 #[cfg(test)]
@@ -45,6 +48,7 @@ mod tests {
         let g = Grounding {
             anchors: vec![[40, 80, 215], [215, 40, 40]],
             scale: 2.0,
+            metric: ColourMetric::Full,
         };
         let f = g.features(lex.get("navy"));
         assert_eq!(f.len(), 9);
@@ -94,10 +98,17 @@ mod tests {
                 .to_string();
             assert!(e.contains("lex.tsv:4") && e.contains(what), "{e}");
         }
-        let g = Grounding {
-            anchors: vec![[215, 40, 40], [40, 80, 215]],
-            scale: 4.0,
-        };
+        for metric in [ColourMetric::Full, ColourMetric::Chromatic] {
+            let g = Grounding {
+                anchors: vec![[215, 40, 40], [40, 80, 215]],
+                scale: 4.0,
+                metric,
+            };
+            extremes_stay_finite(&g);
+        }
+    }
+
+    fn extremes_stay_finite(g: &Grounding) {
         for (l, a, b) in [
             (0, -128, -128),
             (100, 128, 128),
@@ -115,5 +126,39 @@ mod tests {
             let f = g.features(lex.get("navy"));
             assert!(f.iter().all(|v| v.is_finite()), "{row}: {f:?}");
         }
+    }
+
+    /// A dark pink (XKCD's magenta, L* 42) is as near the red bowl as the pink one when
+    /// lightness counts, and clearly pink when it does not; a dark blue stays blue.
+    #[test]
+    fn the_chromatic_metric_reads_a_shade_as_its_hue() {
+        // The renderer's red, blue and pink bowls.
+        let anchors = vec![[215, 40, 40], [40, 80, 215], [245, 120, 200]];
+        let lex = GroundedLexicon::shipped();
+        let sims = |metric, w: &str| {
+            let g = Grounding {
+                anchors: anchors.clone(),
+                scale: 1.0,
+                metric,
+            };
+            g.features(lex.get(w))[7..].to_vec()
+        };
+        let full = sims(ColourMetric::Full, "magenta");
+        let chroma = sims(ColourMetric::Chromatic, "magenta");
+        assert!((full[2] - full[0]).abs() < 0.05, "{full:?}");
+        assert!(chroma[2] > chroma[0] + 0.2, "{chroma:?}");
+        for (w, class) in [("navy", 1), ("crimson", 0), ("sapphire", 1), ("scarlet", 0)] {
+            let s = sims(ColourMetric::Chromatic, w);
+            let best = (0..3).max_by(|&i, &j| s[i].total_cmp(&s[j])).unwrap();
+            assert_eq!(best, class, "{w}: {s:?}");
+        }
+        let g = Grounding {
+            anchors,
+            scale: 1.0,
+            metric: ColourMetric::Chromatic,
+        };
+        let navy = g.features(lex.get("navy"));
+        let lab = lex.get("navy").unwrap().lab.unwrap();
+        assert!((navy[1] - lab[1].hypot(lab[2]) / 100.0).abs() < 1e-6, "{navy:?}");
     }
 }

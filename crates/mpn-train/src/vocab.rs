@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use candle_core::{Device, Tensor};
 use mpn_lang::{
-    ground, Corrector, Encoding, Glove, GloveSource, GroundedLexicon, Grounding, Tokenizer,
-    TokenizerConfig,
+    ground, ColourMetric, Corrector, Encoding, Glove, GloveSource, GroundedLexicon, Grounding,
+    Tokenizer, TokenizerConfig,
 };
 use serde::{Deserialize, Serialize};
 
@@ -35,6 +35,31 @@ pub struct GroundedSpec {
     /// checkpoint works from any checkout).
     #[serde(default)]
     pub lexicon: Option<PathBuf>,
+    /// How colour words are measured against the bowls' colours.
+    #[serde(default)]
+    pub colour: ColourSpec,
+}
+
+/// `language.grounded.colour`: whether lightness counts when a colour word is compared
+/// with the bowls' colours ([`ColourMetric`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ColourSpec {
+    /// Lightness counts like hue (the first grounded vectors; the default, so checkpoints
+    /// written before this setting existed read their words as they were trained).
+    #[default]
+    Full,
+    /// Hue and chroma only: a shade (dark pink, navy) reads as its hue. The presets' choice.
+    Chromatic,
+}
+
+impl From<ColourSpec> for ColourMetric {
+    fn from(c: ColourSpec) -> Self {
+        match c {
+            ColourSpec::Full => ColourMetric::Full,
+            ColourSpec::Chromatic => ColourMetric::Chromatic,
+        }
+    }
 }
 
 fn default_scale() -> f32 {
@@ -50,6 +75,7 @@ impl Default for GroundedSpec {
         GroundedSpec {
             scale: default_scale(),
             lexicon: None,
+            colour: ColourSpec::Full,
         }
     }
 }
@@ -155,6 +181,7 @@ impl Language {
                 &Grounding {
                     anchors: bowl_anchors(),
                     scale: spec.grounded.scale,
+                    metric: spec.grounded.colour.into(),
                 },
             )
             .map_err(lang_err)?,

@@ -4,11 +4,19 @@
 
 use mpn_data::instruct::{held_out_words, known_words, vocabulary};
 use mpn_train::similarity::heldout_similarity;
-use mpn_train::vocab::{Language, LanguageSpec, Vectors};
+use mpn_train::vocab::{ColourSpec, GroundedSpec, Language, LanguageSpec, Vectors};
 
 fn language(vectors: Vectors) -> Language {
+    language_with(vectors, ColourSpec::Chromatic)
+}
+
+fn language_with(vectors: Vectors, colour: ColourSpec) -> Language {
     let spec = LanguageSpec {
         vectors,
+        grounded: GroundedSpec {
+            colour,
+            ..GroundedSpec::default()
+        },
         ..LanguageSpec::default()
     };
     Language::load(&spec).unwrap()
@@ -16,14 +24,17 @@ fn language(vectors: Vectors) -> Language {
 
 #[test]
 fn grounded_vectors_put_every_held_out_feature_word_nearest_its_own_class() {
-    let grounded = heldout_similarity(language(Vectors::Grounded).vectors()).unwrap();
-    let missed: Vec<&str> = grounded
-        .words
-        .iter()
-        .filter(|w| !w.resolvable)
-        .map(|w| w.word.as_str())
-        .collect();
-    assert!(missed.is_empty(), "grounded vectors misplace {missed:?}");
+    for colour in [ColourSpec::Full, ColourSpec::Chromatic] {
+        let lang = language_with(Vectors::Grounded, colour);
+        let grounded = heldout_similarity(lang.vectors()).unwrap();
+        let missed: Vec<&str> = grounded
+            .words
+            .iter()
+            .filter(|w| !w.resolvable)
+            .map(|w| w.word.as_str())
+            .collect();
+        assert!(missed.is_empty(), "{colour:?}: grounded vectors misplace {missed:?}");
+    }
     // Plain GloVe does not (the reason for the grounded part).
     let plain = heldout_similarity(language(Vectors::Glove).vectors()).unwrap();
     assert!(

@@ -460,6 +460,26 @@ fn the_toml_presets_use_the_encoder_presets() {
     }
 }
 
+/// The presets compare colour words by hue and chroma; a config written before that
+/// setting existed (the first grounded checkpoints) keeps lightness, as it was trained.
+#[test]
+fn the_presets_read_colours_chromatically_and_older_configs_as_trained() {
+    use mpn_train::vocab::{ColourSpec, GroundedSpec};
+    for name in ["tiny", "quick", "paper"] {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../assets/configs/{name}.toml"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let cfg = RunConfig::from_toml(&text, &path, &[]).unwrap();
+        assert_eq!(cfg.language.grounded.colour, ColourSpec::Chromatic, "{name}");
+    }
+    let old: GroundedSpec = serde_json::from_str(r#"{"scale": 4.0}"#).unwrap();
+    assert_eq!(old.colour, ColourSpec::Full);
+    let e = serde_json::from_str::<GroundedSpec>(r#"{"colour": "hue"}"#)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("chromatic"), "{e}");
+}
+
 /// `paper-original.toml` is the paper's design: plain GloVe, no FiLM, no sentence or
 /// embedding dropout, no outlier exposure, no landing term; everything else as `paper`.
 #[test]
