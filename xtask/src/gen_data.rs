@@ -11,7 +11,7 @@ use crate::util::{parse_seed, parse_shard, Bar};
 const AFTER_HELP: &str = "\
 Presets (train + validation episodes, image size, episodes per shard):
   tiny    56 + 8           64x64   16     tests and CI
-  quick   2,000 + 200      96x96   1,000  quick experiments
+  quick   20,000 + 1,000   96x96   1,000  a first model in minutes
   paper   20,000 + 2,000   96x96   1,000  the paper's data size
 
 Episode i depends only on (--seed, i) and the preset, so parts generated anywhere merge into

@@ -110,12 +110,14 @@ impl DataPreset {
         }
     }
 
-    /// 2,000 train + 200 validation episodes, 96 × 96 images: quick experiments.
+    /// 20,000 train + 1,000 validation episodes, 96 × 96 images: a first model in minutes.
+    /// Demonstrations are cheap and a network trained on a tenth of them overfits, so the
+    /// quick recipe spends its time on few epochs over the paper's amount of data.
     pub fn quick() -> Self {
         DataPreset {
             name: "quick".into(),
-            train_episodes: 2_000,
-            validation_episodes: 200,
+            train_episodes: 20_000,
+            validation_episodes: 1_000,
             image_size: 96,
             shard_episodes: 1_000,
             ..DataPreset::tiny()
@@ -322,6 +324,6 @@ mod tests {
         assert_eq!(DataPreset::tiny().episodes(), 64);
         assert_eq!(DataPreset::paper().episodes(), 22_000);
         let p = DataPreset::quick().with_episodes(110, None).unwrap();
-        assert_eq!((p.train_episodes, p.validation_episodes), (100, 10));
+        assert_eq!((p.train_episodes, p.validation_episodes), (105, 5));
     }
 }
