@@ -99,7 +99,12 @@ fn push_unique<T: PartialEq>(v: &mut Vec<T>, x: T) {
 pub fn nearest_bowl_colors(lab: [f32; 3]) -> Vec<Color> {
     let mut d: Vec<(f32, Color)> = Color::ALL
         .iter()
-        .map(|&c| (ColourMetric::Chromatic.delta_e(lab, srgb_to_lab(c.rgb())), c))
+        .map(|&c| {
+            (
+                ColourMetric::Chromatic.delta_e(lab, srgb_to_lab(c.rgb())),
+                c,
+            )
+        })
         .collect();
     d.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut out = vec![d[0].1];
@@ -281,11 +286,17 @@ mod tests {
     fn lexicon_colours_read_by_hue() {
         // Dark shades keep their hue's bowl; violet is between the blue and pink bowls.
         assert_eq!(parse_target("the rust bowl").colors, vec![Color::Red]);
-        assert_eq!(parse_target("the ultramarine bowl").colors, vec![Color::Blue]);
+        assert_eq!(
+            parse_target("the ultramarine bowl").colors,
+            vec![Color::Blue]
+        );
         let mut violet = parse_target("the violet bowl").colors;
         violet.sort_by_key(|c| c.index());
         assert_eq!(violet, vec![Color::Blue, Color::Pink]);
-        assert_eq!(nearest_bowl_colors(srgb_to_lab([194, 0, 120])), vec![Color::Pink]);
+        assert_eq!(
+            nearest_bowl_colors(srgb_to_lab([194, 0, 120])),
+            vec![Color::Pink]
+        );
     }
 
     #[test]

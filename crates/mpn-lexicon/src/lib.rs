@@ -159,6 +159,9 @@ mod tests {
         };
         let navy = g.features(lex.get("navy"));
         let lab = lex.get("navy").unwrap().lab.unwrap();
-        assert!((navy[1] - lab[1].hypot(lab[2]) / 100.0).abs() < 1e-6, "{navy:?}");
+        assert!(
+            (navy[1] - lab[1].hypot(lab[2]) / 100.0).abs() < 1e-6,
+            "{navy:?}"
+        );
     }
 }

@@ -33,7 +33,10 @@ fn grounded_vectors_put_every_held_out_feature_word_nearest_its_own_class() {
             .filter(|w| !w.resolvable)
             .map(|w| w.word.as_str())
             .collect();
-        assert!(missed.is_empty(), "{colour:?}: grounded vectors misplace {missed:?}");
+        assert!(
+            missed.is_empty(),
+            "{colour:?}: grounded vectors misplace {missed:?}"
+        );
     }
     // Plain GloVe does not (the reason for the grounded part).
     let plain = heldout_similarity(language(Vectors::Glove).vectors()).unwrap();

@@ -438,15 +438,19 @@ fn outlier_exposure_trains_records_its_hinge_and_is_bounded_by_the_batch() {
     }
 }
 
+/// `assets/configs/{name}.toml`, parsed.
+fn load_preset(name: &str) -> RunConfig {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../assets/configs/{name}.toml"));
+    RunConfig::from_toml(&std::fs::read_to_string(&path).unwrap(), &path, &[]).unwrap()
+}
+
 #[test]
 fn the_toml_presets_use_the_encoder_presets() {
     use mpn_lang::NgramCnnConfig;
     use mpn_vision::ResidualEncoderConfig;
     for name in ["tiny", "quick", "paper"] {
-        let path =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../assets/configs/{name}.toml"));
-        let text = std::fs::read_to_string(&path).unwrap();
-        let model = RunConfig::from_toml(&text, &path, &[]).unwrap().model;
+        let model = load_preset(name).model;
         assert_eq!(
             model.language,
             NgramCnnConfig::preset(name).unwrap(),
@@ -466,11 +470,12 @@ fn the_toml_presets_use_the_encoder_presets() {
 fn the_presets_read_colours_chromatically_and_older_configs_as_trained() {
     use mpn_train::vocab::{ColourSpec, GroundedSpec};
     for name in ["tiny", "quick", "paper"] {
-        let path =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../assets/configs/{name}.toml"));
-        let text = std::fs::read_to_string(&path).unwrap();
-        let cfg = RunConfig::from_toml(&text, &path, &[]).unwrap();
-        assert_eq!(cfg.language.grounded.colour, ColourSpec::Chromatic, "{name}");
+        let cfg = load_preset(name);
+        assert_eq!(
+            cfg.language.grounded.colour,
+            ColourSpec::Chromatic,
+            "{name}"
+        );
     }
     let old: GroundedSpec = serde_json::from_str(r#"{"scale": 4.0}"#).unwrap();
     assert_eq!(old.colour, ColourSpec::Full);
@@ -485,12 +490,7 @@ fn the_presets_read_colours_chromatically_and_older_configs_as_trained() {
 #[test]
 fn the_paper_original_preset_is_the_paper_preset_without_our_additions() {
     use mpn_train::vocab::Vectors;
-    let load = |name: &str| {
-        let path =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../assets/configs/{name}.toml"));
-        RunConfig::from_toml(&std::fs::read_to_string(&path).unwrap(), &path, &[]).unwrap()
-    };
-    let (ours, paper) = (load("paper"), load("paper-original"));
+    let (ours, paper) = (load_preset("paper"), load_preset("paper-original"));
     assert_eq!(paper.language.vectors, Vectors::Glove);
     assert_eq!(paper.model.language.embedding_dim, 50);
     assert!(!paper.model.vision.film);
