@@ -208,8 +208,9 @@ fn default_report_dir(checkpoint: &Path) -> PathBuf {
 pub(crate) struct Written {
     /// The JSON report.
     pub json: PathBuf,
-    /// `report.md`.
-    pub markdown: PathBuf,
+    /// `report.md`; none for one part of a sharded evaluation (its report comes with
+    /// `--merge`).
+    pub markdown: Option<PathBuf>,
 }
 
 /// Prints the short result table.
@@ -338,8 +339,8 @@ fn eval_part(
     print_line(&format!("part {i}/{n}: {}", json.display()));
     print_line("merge all parts with: cargo xtask eval --merge PART.json …");
     Ok(Written {
-        markdown: json.clone(),
         json,
+        markdown: None,
     })
 }
 
@@ -443,7 +444,7 @@ fn write_outputs(
     }
     Ok(Written {
         json: json.to_path_buf(),
-        markdown: files.markdown,
+        markdown: Some(files.markdown),
     })
 }
 

@@ -160,9 +160,10 @@ pub fn run(args: Args) -> Result<()> {
     eprintln!("== pipeline 3/3: eval {}", argv.join(" "));
     let written =
         eval_checkpoint(&parse::<eval::Args>("eval", &argv)?).context("pipeline: eval")?;
+    let report = written.markdown.unwrap_or_else(|| report.join("report.md"));
     crate::util::print_line(&format!(
         "pipeline done: report {} (JSON {})",
-        written.markdown.display(),
+        report.display(),
         written.json.display()
     ));
     Ok(())
