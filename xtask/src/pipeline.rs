@@ -160,12 +160,11 @@ pub fn run(args: Args) -> Result<()> {
     eprintln!("== pipeline 3/3: eval {}", argv.join(" "));
     let written =
         eval_checkpoint(&parse::<eval::Args>("eval", &argv)?).context("pipeline: eval")?;
-    let report = written.markdown.unwrap_or_else(|| report.join("report.md"));
-    crate::util::print_line(&format!(
-        "pipeline done: report {} (JSON {})",
-        report.display(),
-        written.json.display()
-    ));
+    let json = written.json.display();
+    crate::util::print_line(&match &written.markdown {
+        Some(md) => format!("pipeline done: report {} (JSON {json})", md.display()),
+        None => format!("pipeline done: JSON {json}"),
+    });
     Ok(())
 }
 

@@ -2,11 +2,13 @@
 
 use palette::color_difference::Ciede2000;
 use palette::{IntoColor, Lab, Srgb};
+use serde::{Deserialize, Serialize};
 
 use crate::lexicon::{GroundedEntry, ShapeClass};
 
-/// How a colour word's features are measured.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// How a colour word's features are measured (`"full"` or `"chromatic"` in a config).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 #[non_exhaustive]
 pub enum ColourMetric {
     /// `L/100` and ΔE₀₀ in full: lightness counts like hue and chroma (the first grounded

@@ -35,31 +35,11 @@ pub struct GroundedSpec {
     /// checkpoint works from any checkout).
     #[serde(default)]
     pub lexicon: Option<PathBuf>,
-    /// How colour words are measured against the bowls' colours.
+    /// `language.grounded.colour`: whether lightness counts when a colour word is compared
+    /// with the bowls' colours. The default, `full`, is what checkpoints written before
+    /// this setting existed were trained with; the presets say `chromatic`.
     #[serde(default)]
-    pub colour: ColourSpec,
-}
-
-/// `language.grounded.colour`: whether lightness counts when a colour word is compared
-/// with the bowls' colours ([`ColourMetric`]).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ColourSpec {
-    /// Lightness counts like hue (the first grounded vectors; the default, so checkpoints
-    /// written before this setting existed read their words as they were trained).
-    #[default]
-    Full,
-    /// Hue and chroma only: a shade (dark pink, navy) reads as its hue. The presets' choice.
-    Chromatic,
-}
-
-impl From<ColourSpec> for ColourMetric {
-    fn from(c: ColourSpec) -> Self {
-        match c {
-            ColourSpec::Full => ColourMetric::Full,
-            ColourSpec::Chromatic => ColourMetric::Chromatic,
-        }
-    }
+    pub colour: ColourMetric,
 }
 
 fn default_scale() -> f32 {
@@ -75,7 +55,7 @@ impl Default for GroundedSpec {
         GroundedSpec {
             scale: default_scale(),
             lexicon: None,
-            colour: ColourSpec::Full,
+            colour: ColourMetric::Full,
         }
     }
 }
@@ -181,7 +161,7 @@ impl Language {
                 &Grounding {
                     anchors: bowl_anchors(),
                     scale: spec.grounded.scale,
-                    metric: spec.grounded.colour.into(),
+                    metric: spec.grounded.colour,
                 },
             )
             .map_err(lang_err)?,

@@ -3,14 +3,15 @@
 //! real word, and long sentences report what they drop.
 
 use mpn_data::instruct::{held_out_words, known_words, vocabulary};
+use mpn_lang::ColourMetric;
 use mpn_train::similarity::heldout_similarity;
-use mpn_train::vocab::{ColourSpec, GroundedSpec, Language, LanguageSpec, Vectors};
+use mpn_train::vocab::{GroundedSpec, Language, LanguageSpec, Vectors};
 
 fn language(vectors: Vectors) -> Language {
-    language_with(vectors, ColourSpec::Chromatic)
+    language_with(vectors, ColourMetric::Chromatic)
 }
 
-fn language_with(vectors: Vectors, colour: ColourSpec) -> Language {
+fn language_with(vectors: Vectors, colour: ColourMetric) -> Language {
     let spec = LanguageSpec {
         vectors,
         grounded: GroundedSpec {
@@ -24,7 +25,7 @@ fn language_with(vectors: Vectors, colour: ColourSpec) -> Language {
 
 #[test]
 fn grounded_vectors_put_every_held_out_feature_word_nearest_its_own_class() {
-    for colour in [ColourSpec::Full, ColourSpec::Chromatic] {
+    for colour in [ColourMetric::Full, ColourMetric::Chromatic] {
         let lang = language_with(Vectors::Grounded, colour);
         let grounded = heldout_similarity(lang.vectors()).unwrap();
         let missed: Vec<&str> = grounded

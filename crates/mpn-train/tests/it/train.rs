@@ -468,17 +468,18 @@ fn the_toml_presets_use_the_encoder_presets() {
 /// setting existed (the first grounded checkpoints) keeps lightness, as it was trained.
 #[test]
 fn the_presets_read_colours_chromatically_and_older_configs_as_trained() {
-    use mpn_train::vocab::{ColourSpec, GroundedSpec};
+    use mpn_lang::ColourMetric;
+    use mpn_train::vocab::GroundedSpec;
     for name in ["tiny", "quick", "paper"] {
         let cfg = load_preset(name);
         assert_eq!(
             cfg.language.grounded.colour,
-            ColourSpec::Chromatic,
+            ColourMetric::Chromatic,
             "{name}"
         );
     }
     let old: GroundedSpec = serde_json::from_str(r#"{"scale": 4.0}"#).unwrap();
-    assert_eq!(old.colour, ColourSpec::Full);
+    assert_eq!(old.colour, ColourMetric::Full);
     let e = serde_json::from_str::<GroundedSpec>(r#"{"colour": "hue"}"#)
         .unwrap_err()
         .to_string();
