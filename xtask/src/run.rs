@@ -411,6 +411,13 @@ fn feedback(out: &CommandOutcome) {
             r.values.join(" and ")
         );
     }
+    for w in &out.named.neutral_colours {
+        let hues: Vec<&str> = mpn_sim::Color::ALL.iter().map(|c| c.name()).collect();
+        eprintln!(
+            "note: \"{w}\" is a colour without hue; the bowls come in {}",
+            hues.join(", ")
+        );
+    }
     if !out.named.object_words.is_empty() {
         eprintln!(
             "note: {} describe the carried cube, not a bowl",

@@ -8,7 +8,8 @@
 //! colour, read as the nearest bowl colour in CIEDE2000 at equal lightness (hue and chroma,
 //! as the presets' word vectors compare them: [`ColourMetric::Chromatic`]; both of the two
 //! nearest when the second is less than [`AMBIGUOUS_COLOR_RATIO`] times as far: `violet` is
-//! between pink and blue). Adjectives right before the carried object's noun (`the red cube`) describe the
+//! between pink and blue; none for a colour without hue, chroma below [`NEUTRAL_CHROMA`]:
+//! no bowl is white, grey or black). Adjectives right before the carried object's noun (`the red cube`) describe the
 //! object, not a bowl ([`mpn_data::instruct::object_words`]).
 
 use mpn_data::instruct::{color_words, object_words, shape_words, size_words, NOUNS};
@@ -19,6 +20,10 @@ use serde::{Deserialize, Serialize};
 /// A second-nearest bowl colour within this factor of the nearest one's distance makes a
 /// colour word ambiguous between the two.
 pub const AMBIGUOUS_COLOR_RATIO: f32 = 1.25;
+
+/// A lexicon colour whose CIELAB chroma `C*` is below this has no hue to speak of (white,
+/// greys, black, silver, linen): it names no bowl colour, all five being saturated hues.
+pub const NEUTRAL_CHROMA: f32 = 10.0;
 
 /// Where a word's reading comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -38,7 +43,7 @@ pub struct WordReading {
     /// The feature it names.
     pub feature: Condition,
     /// The values it may mean (one, or two for a colour between two bowl colours):
-    /// `large`, `round`, `pink`, …
+    /// `large`, `round`, `pink`, …; none for a colour no bowl has ([`NEUTRAL_CHROMA`]).
     pub values: Vec<String>,
     /// Where the reading comes from.
     pub source: ReadingSource,
@@ -61,6 +66,9 @@ pub struct NamedTarget {
     /// Words that describe the carried object (`red` in `the red cube`), not a bowl.
     #[serde(default)]
     pub object_words: Vec<String>,
+    /// Colour words without hue (`white`, `grey`; [`NEUTRAL_CHROMA`]): no bowl fits them.
+    #[serde(default)]
+    pub neutral_colours: Vec<String>,
 }
 
 impl NamedTarget {
@@ -69,13 +77,15 @@ impl NamedTarget {
         !(self.sizes.is_empty()
             && self.shapes.is_empty()
             && self.colors.is_empty()
-            && self.nouns.is_empty())
+            && self.nouns.is_empty()
+            && self.neutral_colours.is_empty())
     }
 
     /// Whether `kind` fits every named feature (a feature with several named values fits
-    /// any of them).
+    /// any of them); no kind fits a colour without hue.
     pub fn fits(&self, kind: BowlKind) -> bool {
-        (self.sizes.is_empty() || self.sizes.contains(&kind.size))
+        self.neutral_colours.is_empty()
+            && (self.sizes.is_empty() || self.sizes.contains(&kind.size))
             && (self.shapes.is_empty() || self.shapes.contains(&kind.shape))
             && (self.colors.is_empty() || self.colors.contains(&kind.color))
     }
@@ -145,6 +155,9 @@ fn read_word(w: &str) -> Option<(Condition, Vec<&'static str>, ReadingSource)> {
         return Some((Condition::Shape, vec![shape.name()], Lexicon));
     }
     let lab = e.lab?;
+    if lab[1].hypot(lab[2]) < NEUTRAL_CHROMA {
+        return Some((Condition::Color, Vec::new(), Lexicon));
+    }
     let colors = nearest_bowl_colors(lab).iter().map(|c| c.name()).collect();
     Some((Condition::Color, colors, Lexicon))
 }
@@ -168,6 +181,9 @@ pub fn parse_target(sentence: &str) -> NamedTarget {
         let Some((feature, values, source)) = read_word(w) else {
             continue;
         };
+        if values.is_empty() {
+            push_unique(&mut t.neutral_colours, w.to_string());
+        }
         for v in &values {
             match feature {
                 Condition::Size => Size::ALL
@@ -297,6 +313,24 @@ mod tests {
             nearest_bowl_colors(srgb_to_lab([194, 0, 120])),
             vec![Color::Pink]
         );
+    }
+
+    #[test]
+    fn colours_without_hue_name_no_bowl() {
+        for w in ["white", "grey", "gray", "black", "silver", "charcoal"] {
+            let t = parse_target(&format!("put it in the {w} bowl"));
+            assert_eq!(t.neutral_colours, vec![w.to_string()], "{w}");
+            assert!(t.colors.is_empty() && t.names_bowl(), "{w}");
+            assert!(t.words[0].values.is_empty(), "{w}");
+            assert!(BowlKind::ALL.iter().all(|k| !t.fits(*k)), "{w}");
+        }
+        // Every bowl colour itself is a hue, and a greyish blue still reads as blue.
+        for c in Color::ALL {
+            let lab = srgb_to_lab(c.rgb());
+            assert!(lab[1].hypot(lab[2]) > 2.0 * NEUTRAL_CHROMA, "{c:?}");
+        }
+        assert_eq!(parse_target("the slate bowl").colors, vec![Color::Blue]);
+        assert!(parse_target("the large bowl").neutral_colours.is_empty());
     }
 
     #[test]
