@@ -404,11 +404,22 @@ fn feedback(out: &CommandOutcome) {
                 .join(", ")
         );
     }
-    for r in out.named.words.iter().filter(|r| r.values.len() > 1) {
+    for r in out
+        .named
+        .words
+        .iter()
+        .filter(|r| r.values.len() > 1 && !r.negated)
+    {
         eprintln!(
             "note: \"{}\" lies between the bowl colours {}",
             r.word,
             r.values.join(" and ")
+        );
+    }
+    for r in out.named.words.iter().filter(|r| r.negated) {
+        eprintln!(
+            "warning: \"{}\" is negated; the model was never taught negation and may read it as the target (the fitting bowls below exclude it)",
+            r.word
         );
     }
     for w in &out.named.neutral_colours {

@@ -47,7 +47,17 @@ pub struct WordReading {
     pub values: Vec<String>,
     /// Where the reading comes from.
     pub source: ReadingSource,
+    /// Whether a negation governs it (`not round`, `isn't red`, `non-square`): the target
+    /// is then a bowl *without* these values ([`NEGATIONS`]).
+    #[serde(default)]
+    pub negated: bool,
 }
+
+/// Words that negate a feature word one or two words after them (`not`, `non` of
+/// `non-square`, `t` of `isn't` once punctuation is split off; not `no`, which is as often
+/// an interjection: "no, the red one"). The instruction generator never negates, so the
+/// policy was not trained to read them.
+pub const NEGATIONS: [&str; 3] = ["not", "non", "t"];
 
 /// The bowl features and container nouns a command's words name.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -82,9 +92,17 @@ impl NamedTarget {
     }
 
     /// Whether `kind` fits every named feature (a feature with several named values fits
-    /// any of them); no kind fits a colour without hue.
+    /// any of them) and has none of the negated ones; no kind fits a colour without hue.
     pub fn fits(&self, kind: BowlKind) -> bool {
         self.neutral_colours.is_empty()
+            && !self.words.iter().any(|r| {
+                r.negated
+                    && r.values.iter().any(|v| match r.feature {
+                        Condition::Size => kind.size.name() == v,
+                        Condition::Shape => kind.shape.name() == v,
+                        Condition::Color => kind.color.name() == v,
+                    })
+            })
             && (self.sizes.is_empty() || self.sizes.contains(&kind.size))
             && (self.shapes.is_empty() || self.shapes.contains(&kind.shape))
             && (self.colors.is_empty() || self.colors.contains(&kind.color))
@@ -167,7 +185,7 @@ pub fn parse_target(sentence: &str) -> NamedTarget {
     let mut t = NamedTarget::default();
     let words: Vec<&str> = sentence.split_whitespace().collect();
     let object = object_words(&words, |w| read_word(w).is_some());
-    for (w, is_object) in words.iter().zip(object) {
+    for (i, (w, is_object)) in words.iter().zip(object).enumerate() {
         if is_object {
             if read_word(w).is_some() {
                 t.object_words.push(w.to_string());
@@ -181,10 +199,11 @@ pub fn parse_target(sentence: &str) -> NamedTarget {
         let Some((feature, values, source)) = read_word(w) else {
             continue;
         };
-        if values.is_empty() {
+        let negated = negated_at(&words, i);
+        if values.is_empty() && !negated {
             push_unique(&mut t.neutral_colours, w.to_string());
         }
-        for v in &values {
+        for v in values.iter().filter(|_| !negated) {
             match feature {
                 Condition::Size => Size::ALL
                     .into_iter()
@@ -205,9 +224,21 @@ pub fn parse_target(sentence: &str) -> NamedTarget {
             feature,
             values: values.iter().map(|v| v.to_string()).collect(),
             source,
+            negated,
         });
     }
     t
+}
+
+/// Whether a negation stands one or two words before `words[i]` with no feature word or
+/// container noun in between (`not round`, `not the red`, `isn't a large`).
+fn negated_at(words: &[&str], i: usize) -> bool {
+    (1..=2).take_while(|&k| k <= i).any(|k| {
+        NEGATIONS.contains(&words[i - k])
+            && words[i - k + 1..i]
+                .iter()
+                .all(|w| read_word(w).is_none() && !NOUNS.words().any(|x| x == *w))
+    })
 }
 
 /// An unknown word where a bowl feature would be, with the feature words it is nearest to.
@@ -313,6 +344,28 @@ mod tests {
             nearest_bowl_colors(srgb_to_lab([194, 0, 120])),
             vec![Color::Pink]
         );
+    }
+
+    #[test]
+    fn negated_features_exclude_their_values() {
+        let kind = |size, shape, color| BowlKind { size, shape, color };
+        let t = parse_target("put it in the bowl that is not round");
+        assert!(t.words[0].negated && t.shapes.is_empty(), "{t:?}");
+        assert!(t.fits(kind(Size::Small, Shape::Square, Color::Red)));
+        assert!(!t.fits(kind(Size::Small, Shape::Round, Color::Red)));
+        // "isn't" and "non-" arrive split by normalization; a positive word still counts.
+        let t = parse_target("the blue bowl that isn t large");
+        assert_eq!(t.colors, vec![Color::Blue]);
+        assert!(t.fits(kind(Size::Small, Shape::Round, Color::Blue)));
+        assert!(!t.fits(kind(Size::Large, Shape::Round, Color::Blue)));
+        assert!(!t.fits(kind(Size::Small, Shape::Round, Color::Red)));
+        assert!(parse_target("the non square dish").words[0].negated);
+        // A negation reaches over an article, not over another feature word or a noun.
+        let t = parse_target("not the red bowl but the green one");
+        let negated: Vec<bool> = t.words.iter().map(|r| r.negated).collect();
+        assert_eq!(negated, vec![true, false]);
+        assert!(!parse_target("no the red one").words[0].negated);
+        assert!(!parse_target("the red bowl").words[0].negated);
     }
 
     #[test]
