@@ -438,6 +438,42 @@ fn outlier_exposure_trains_records_its_hinge_and_is_bounded_by_the_batch() {
     }
 }
 
+#[test]
+fn the_landing_term_trains_and_is_recorded_where_the_presets_ask_for_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = data(&tmp.path().join("data"));
+    let (on, off) = (tmp.path().join("on"), tmp.path().join("off"));
+    run(
+        &d,
+        &on,
+        &["train.epochs=1", "train.landing_loss_weight=0.003"],
+        false,
+        None,
+    )
+    .unwrap();
+    run(&d, &off, &["train.epochs=1"], false, None).unwrap();
+    let m_on = mpn_train::metrics::read_metrics(&on.join("metrics.jsonl")).unwrap();
+    let m_off = mpn_train::metrics::read_metrics(&off.join("metrics.jsonl")).unwrap();
+    // An untrained goal lands centimetres from the demonstrated one.
+    let cm2 = m_on[0].train_landing_cm2;
+    assert!(cm2.is_finite() && cm2 > 1.0, "{m_on:?}");
+    assert_eq!(m_off[0].train_landing_cm2, 0.0);
+    // The validation total carries the weighted term on top of the joint-space ones.
+    let joint = |m: &mpn_train::metrics::EpochMetrics| m.val_trajectory + m.val_goal;
+    assert!(m_on[0].val_loss > joint(&m_on[0]), "{m_on:?}");
+    assert!(
+        (m_off[0].val_loss - joint(&m_off[0])).abs() < 1e-6,
+        "{m_off:?}"
+    );
+    let e = config(&["train.landing_loss_weight=-1"])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("train.landing_loss_weight"), "{e}");
+    for name in ["quick", "paper"] {
+        assert!(load_preset(name).train.landing_loss_weight > 0.0, "{name}");
+    }
+}
+
 /// `assets/configs/{name}.toml`, parsed.
 fn load_preset(name: &str) -> RunConfig {
     let path =
