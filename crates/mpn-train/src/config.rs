@@ -58,6 +58,12 @@ pub struct TrainParams {
     /// ([`crate::landing`]); 0 = off, the paper's joint-space losses only.
     #[serde(default)]
     pub landing_loss_weight: f64,
+    /// Weight of the release term: the mean squared distance (cm²) between the tool
+    /// positions of the predicted and demonstrated trajectories over the samples where the
+    /// demonstration's gripper is open — where the cube is let go, which the goal alone does
+    /// not fix (a trajectory that opens before it arrives drops the cube short); 0 = off.
+    #[serde(default)]
+    pub release_loss_weight: f64,
 }
 
 fn default_invalid_margin() -> f64 {
@@ -150,11 +156,13 @@ impl RunConfig {
         if !(t.invalid_margin.is_finite() && t.invalid_margin > 0.0) {
             return bad("train.invalid_margin", "must be finite and > 0".into());
         }
-        if !(t.landing_loss_weight.is_finite() && t.landing_loss_weight >= 0.0) {
-            return bad(
-                "train.landing_loss_weight",
-                "must be finite and >= 0".into(),
-            );
+        for (w, field) in [
+            (t.landing_loss_weight, "train.landing_loss_weight"),
+            (t.release_loss_weight, "train.release_loss_weight"),
+        ] {
+            if !(w.is_finite() && w >= 0.0) {
+                return bad(field, "must be finite and >= 0".into());
+            }
         }
         if !(t.invalid_weight.is_finite() && t.invalid_weight >= 0.0) {
             return bad("train.invalid_weight", "must be finite and >= 0".into());

@@ -26,6 +26,9 @@ pub struct EpochMetrics {
     /// Mean landing term, cm² (0 when off).
     #[serde(default)]
     pub train_landing_cm2: f64,
+    /// Mean release term, cm² (0 when off).
+    #[serde(default)]
+    pub train_release_cm2: f64,
     /// Validation loss (dropout off).
     pub val_loss: f64,
     /// Validation trajectory MSE.

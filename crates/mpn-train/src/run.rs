@@ -59,6 +59,9 @@ pub struct EpochProgress {
     /// Sum of batch landing term (cm²) × batch size.
     #[serde(default)]
     pub landing: f64,
+    /// Sum of batch release term (cm²) × batch size.
+    #[serde(default)]
+    pub release: f64,
     /// Samples trained in the epoch so far.
     pub count: usize,
     /// Training wall time of the epoch so far, seconds (informational).

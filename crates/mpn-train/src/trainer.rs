@@ -139,6 +139,7 @@ pub fn train_on(
             train_trajectory: sums.trajectory / sums.count as f64,
             train_invalid: sums.invalid / sums.count as f64,
             train_landing_cm2: sums.landing / sums.count as f64,
+            train_release_cm2: sums.release / sums.count as f64,
             val_loss,
             val_trajectory: val_traj,
             val_goal,
@@ -291,7 +292,8 @@ impl Run {
                 }
             }
         };
-        let landing = if cfg.train.landing_loss_weight > 0.0 {
+        let landing = if cfg.train.landing_loss_weight > 0.0 || cfg.train.release_loss_weight > 0.0
+        {
             Some(LandingFk::new(&mpn_sim::Robot::ur5()?, &norm, device)?)
         } else {
             None
@@ -367,7 +369,14 @@ impl Run {
         self.model.reseed(step_seed);
         let batch =
             make_batch_with_invalid(data, chunk, p.invalid_per_batch, &self.norm, &self.device)?;
-        let terms = loss(&self.model, &batch, p, true, self.landing.as_ref())?;
+        let terms = loss(
+            &self.model,
+            &batch,
+            p,
+            true,
+            self.landing.as_ref(),
+            Some(&self.norm),
+        )?;
         let value = terms.total.to_scalar::<f32>()? as f64;
         if !value.is_finite() {
             return Err(TrainError::NotConverging(format!(
@@ -396,6 +405,7 @@ impl Run {
         sums.trajectory += terms.trajectory * w;
         sums.invalid += terms.invalid * w;
         sums.landing += terms.landing * w;
+        sums.release += terms.release * w;
         sums.count += chunk.len();
         Ok(value)
     }
