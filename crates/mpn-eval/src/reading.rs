@@ -13,7 +13,7 @@
 //! object, not a bowl ([`mpn_data::instruct::object_words`]).
 
 use mpn_data::instruct::{color_words, object_words, shape_words, size_words, NOUNS};
-use mpn_lexicon::{srgb_to_lab, ColourMetric, GroundedLexicon, ShapeClass};
+use mpn_lexicon::{chroma, srgb_to_lab, ColourMetric, GroundedLexicon, ShapeClass};
 use mpn_sim::{BowlKind, Color, Condition, Scene, Shape, Size};
 use serde::{Deserialize, Serialize};
 
@@ -173,7 +173,7 @@ fn read_word(w: &str) -> Option<(Condition, Vec<&'static str>, ReadingSource)> {
         return Some((Condition::Shape, vec![shape.name()], Lexicon));
     }
     let lab = e.lab?;
-    if lab[1].hypot(lab[2]) < NEUTRAL_CHROMA {
+    if chroma(lab) < NEUTRAL_CHROMA {
         return Some((Condition::Color, Vec::new(), Lexicon));
     }
     let colors = nearest_bowl_colors(lab).iter().map(|c| c.name()).collect();
@@ -379,8 +379,7 @@ mod tests {
         }
         // Every bowl colour itself is a hue, and a greyish blue still reads as blue.
         for c in Color::ALL {
-            let lab = srgb_to_lab(c.rgb());
-            assert!(lab[1].hypot(lab[2]) > 2.0 * NEUTRAL_CHROMA, "{c:?}");
+            assert!(chroma(srgb_to_lab(c.rgb())) > 2.0 * NEUTRAL_CHROMA, "{c:?}");
         }
         assert_eq!(parse_target("the slate bowl").colors, vec![Color::Blue]);
         assert!(parse_target("the large bowl").neutral_colours.is_empty());

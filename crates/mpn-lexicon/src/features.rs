@@ -48,6 +48,11 @@ pub fn srgb_to_lab(rgb: [u8; 3]) -> [f32; 3] {
     [lab.l, lab.a, lab.b]
 }
 
+/// CIELAB chroma `C* = √(a*² + b*²)`: how far a colour is from grey.
+pub fn chroma(lab: [f32; 3]) -> f32 {
+    lab[1].hypot(lab[2])
+}
+
 /// CIEDE2000 colour difference of two CIELAB colours.
 pub fn delta_e2000(a: [f32; 3], b: [f32; 3]) -> f32 {
     let lab = |c: [f32; 3]| Lab::<palette::white_point::D65, f32>::new(c[0], c[1], c[2]);
@@ -76,7 +81,7 @@ impl Grounding {
             g[0] = 1.0;
             g[1] = match self.metric {
                 ColourMetric::Full => lab[0] / 100.0,
-                ColourMetric::Chromatic => lab[1].hypot(lab[2]) / 100.0,
+                ColourMetric::Chromatic => chroma(lab) / 100.0,
             };
             g[2] = lab[1] / 100.0;
             g[3] = lab[2] / 100.0;

@@ -26,7 +26,7 @@ mod features;
 mod lexicon;
 
 pub use error::{LexiconError, Result};
-pub use features::{delta_e2000, grounded_dim, srgb_to_lab, ColourMetric, Grounding};
+pub use features::{chroma, delta_e2000, grounded_dim, srgb_to_lab, ColourMetric, Grounding};
 pub use lexicon::{Degree, GroundedEntry, GroundedLexicon, ShapeClass, LAB_AB_MAX};
 
 #[cfg(test)]
@@ -160,7 +160,7 @@ mod tests {
         let navy = g.features(lex.get("navy"));
         let lab = lex.get("navy").unwrap().lab.unwrap();
         assert!(
-            (navy[1] - lab[1].hypot(lab[2]) / 100.0).abs() < 1e-6,
+            (navy[1] - features::chroma(lab) / 100.0).abs() < 1e-6,
             "{navy:?}"
         );
     }
