@@ -205,7 +205,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     // The training loss (fused trajectory term + goal term) and its backward pass.
     let step_ms = median_ms(&dev, a.runs.min(10), || {
-        mpn_train::loss::loss(&model, &batch, &cfg.train, true, None, None)?
+        mpn_train::loss::loss(&model, &batch, &cfg.train, true, None)?
             .total
             .backward()?;
         Ok(())

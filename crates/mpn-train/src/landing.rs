@@ -28,6 +28,9 @@ pub struct LandingFk {
     /// Joint normalization, to turn normalized goals into radians: mean and std (1, 6).
     mean: Tensor,
     std: Tensor,
+    /// The gripper's raw release threshold 0.5 (1 closed … 0 open) in normalized units:
+    /// a sample is open below it.
+    open_below: f32,
 }
 
 fn iso_to_tensor(iso: &Isometry3<f64>, dev: &Device) -> Result<Tensor> {
@@ -75,6 +78,7 @@ impl LandingFk {
             eye: Tensor::eye(4, DType::F32, dev)?,
             mean: six(&norm.mean)?,
             std: six(&norm.std)?,
+            open_below: (0.5 - norm.mean[DOFS - 1]) / norm.std[DOFS - 1],
         })
     }
 
@@ -126,6 +130,27 @@ impl LandingFk {
         let d = (self.tcp_of_normalized(pred)? - self.tcp_of_normalized(target)?)?;
         Ok((d * 100.0)?.sqr()?.sum(1)?.mean_all()?)
     }
+
+    /// [`Self::landing_mse_cm2`] of the trajectories `pred` and `target` (both (B, T, 7),
+    /// normalized) over the samples where `target`'s gripper is open, where the cube is let
+    /// go; `None` when no sample is.
+    pub fn release_mse_cm2(&self, pred: &Tensor, target: &Tensor) -> Result<Option<Tensor>> {
+        let (b, t, c) = target.dims3()?;
+        let gripper = target
+            .narrow(2, DOFS - 1, 1)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        let open: Vec<u32> = (0..(b * t) as u32)
+            .filter(|&i| gripper[i as usize] < self.open_below)
+            .collect();
+        if open.is_empty() {
+            return Ok(None);
+        }
+        let n = open.len();
+        let idx = Tensor::from_vec(open, n, target.device())?;
+        let rows = |x: &Tensor| x.reshape((b * t, c))?.index_select(&idx, 0);
+        Ok(Some(self.landing_mse_cm2(&rows(pred)?, &rows(target)?)?))
+    }
 }
 
 #[cfg(test)]
@@ -153,5 +178,50 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_release_term_sees_only_the_open_gripper_samples() -> Result<()> {
+        let dev = Device::Cpu;
+        let norm = JointNorm::identity();
+        let fk = LandingFk::new(&mpn_sim::Robot::ur5()?, &norm, &dev)?;
+        // Two trajectories of four samples: the gripper opens at sample 2 in the first and
+        // never in the second.
+        let (b, t) = (2, 4);
+        let mut target = vec![0.3f32; b * t * DOFS];
+        for (r, row) in target.chunks_exact_mut(DOFS).enumerate() {
+            row[DOFS - 1] = if r < t && r % t >= 2 { 0.0 } else { 1.0 };
+        }
+        let tensor = |v: &[f32]| Tensor::from_slice(v, (b, t, DOFS), &dev);
+        let y = tensor(&target)?;
+        let same = fk.release_mse_cm2(&y, &y)?.unwrap();
+        assert!(same.to_scalar::<f32>()?.abs() < 1e-9);
+        // Off-target arm joints while the gripper is closed do not count …
+        let mut closed_off = target.clone();
+        for r in [0, 1, 4, 5, 6, 7] {
+            closed_off[r * DOFS] += 0.2;
+        }
+        let r = fk.release_mse_cm2(&tensor(&closed_off)?, &y)?.unwrap();
+        assert!(r.to_scalar::<f32>()?.abs() < 1e-9);
+        // … while the gripper is open they do: 0.2 rad of the base at sample 3.
+        let mut open_off = target.clone();
+        open_off[3 * DOFS] += 0.2;
+        let r = fk.release_mse_cm2(&tensor(&open_off)?, &y)?.unwrap();
+        let want = {
+            let q = |v: &[f32]| std::array::from_fn::<f64, 6, _>(|j| v[j] as f64);
+            let robot = mpn_sim::Robot::ur5()?;
+            let a = robot.fk(&q(&open_off[3 * DOFS..])).translation.vector;
+            let c = robot.fk(&q(&target[3 * DOFS..])).translation.vector;
+            // One of the two open samples differs: the mean over them halves it.
+            (a - c).norm_squared() * 1e4 / 2.0
+        };
+        let got = r.to_scalar::<f32>()? as f64;
+        assert!((got - want).abs() < 1e-3 * want.max(1.0), "{got} vs {want}");
+        // A batch whose gripper never opens has no release term.
+        let shut = vec![1.0f32; b * t * DOFS];
+        assert!(fk
+            .release_mse_cm2(&tensor(&shut)?, &tensor(&shut)?)?
+            .is_none());
+        Ok(())
     }
 }

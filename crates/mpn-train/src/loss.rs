@@ -37,37 +37,10 @@ pub struct LossTerms {
     /// cm² ([`LandingFk::landing_mse_cm2`], before its weight; 0 without).
     pub landing: f64,
     /// Release term: mean squared TCP distance of the predicted and demonstrated
-    /// trajectories over the demonstration's open-gripper samples, cm² ([`release_mse_cm2`],
+    /// trajectories over the demonstration's open-gripper samples, cm²
+    /// ([`LandingFk::release_mse_cm2`],
     /// before its weight; 0 without).
     pub release: f64,
-}
-
-/// Mean squared TCP distance (cm²) between the predicted trajectory `pred` and the
-/// demonstration `target` (both (B, T, 7), normalized) over the samples where the
-/// demonstration's gripper is open (raw value below 0.5: 1 closed … 0 open); `None` when no
-/// sample is.
-pub fn release_mse_cm2(
-    pred: &Tensor,
-    target: &Tensor,
-    norm: &JointNorm,
-    fk: &LandingFk,
-) -> Result<Option<Tensor>> {
-    let (b, t, c) = target.dims3()?;
-    let g = DOFS - 1;
-    let raw = target
-        .narrow(2, g, 1)?
-        .flatten_all()?
-        .affine(norm.std[g] as f64, norm.mean[g] as f64)?
-        .to_vec1::<f32>()?;
-    let open: Vec<u32> = (0..(b * t) as u32)
-        .filter(|&i| raw[i as usize] < 0.5)
-        .collect();
-    if open.is_empty() {
-        return Ok(None);
-    }
-    let idx = Tensor::from_vec(open.clone(), open.len(), target.device())?;
-    let rows = |x: &Tensor| x.reshape((b * t, c))?.index_select(&idx, 0);
-    Ok(Some(fk.landing_mse_cm2(&rows(pred)?, &rows(target)?)?))
 }
 
 /// Forward pass and loss.
@@ -80,15 +53,14 @@ pub fn release_mse_cm2(
 /// With outlier-exposure rows ([`Batch::invalid`]) they go through the same forward pass
 /// (one batch, independent dropout masks per row) and [`invalid_spread_hinge`] ×
 /// `invalid_weight` is added; with `train = false` (validation) they are ignored. With
-/// `landing` (and `p.landing_loss_weight > 0`) the landing term × its weight is added, and
-/// with `norm` too (and `p.release_loss_weight > 0`) the release term × its weight.
+/// `landing` the landing and release terms × their weights are added (each when its
+/// weight is > 0).
 pub fn loss(
     model: &Mpn,
     batch: &Batch,
     p: &TrainParams,
     train: bool,
     landing: Option<&LandingFk>,
-    norm: Option<&JointNorm>,
 ) -> Result<LossTerms> {
     let invalid = batch.invalid.as_ref().filter(|_| train);
     let (weights, goal_pred, invalid_goals) = match invalid {
@@ -117,10 +89,10 @@ pub fn loss(
         .dmp()
         .rollout_mse(&params, &batch.target, Some(&p.dof_weights))?;
     let mut terms = goal_and_total(traj, &goal_pred, batch, p, landing)?;
-    if let Some((fk, norm)) = landing.zip(norm).filter(|_| p.release_loss_weight > 0.0) {
+    if let Some(fk) = landing.filter(|_| p.release_loss_weight > 0.0) {
         // The fused MSE yields no trajectory; the rollout is rerun for this term only.
         let pred = model.dmp().rollout(&params)?;
-        if let Some(r) = release_mse_cm2(&pred, &batch.target, norm, fk)? {
+        if let Some(r) = fk.release_mse_cm2(&pred, &batch.target)? {
             terms.release = r.to_scalar::<f32>()? as f64;
             terms.total = (&terms.total + (r * p.release_loss_weight)?)?;
         }
@@ -174,7 +146,7 @@ pub fn evaluate_loss(
     let (mut tot, mut traj, mut goal) = (0.0, 0.0, 0.0);
     for chunk in idx.chunks(p.batch_size.max(1)) {
         let batch = make_batch(data, chunk, norm, dev)?;
-        let t = loss(model, &batch, p, false, landing, Some(norm))?;
+        let t = loss(model, &batch, p, false, landing)?;
         let w = chunk.len() as f64;
         tot += t.total.to_scalar::<f32>()? as f64 * w;
         traj += t.trajectory * w;
@@ -245,7 +217,7 @@ mod tests {
         };
         // Same dropout masks for both passes.
         model.reseed(11);
-        let fused = loss(&model, &batch, &cfg.train, true, None, None).unwrap();
+        let fused = loss(&model, &batch, &cfg.train, true, None).unwrap();
         model.reseed(11);
         let plain = unfused_loss(&model, &batch, &cfg.train).unwrap();
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * b.abs().max(1e-3);
@@ -293,48 +265,5 @@ mod tests {
                 "{name}: max gradient difference {diff} (scale {scale})"
             );
         }
-    }
-
-    #[test]
-    fn the_release_term_sees_only_the_open_gripper_samples() -> Result<()> {
-        let dev = Device::Cpu;
-        let norm = JointNorm::identity();
-        let fk = LandingFk::new(&mpn_sim::Robot::ur5()?, &norm, &dev)?;
-        // Two trajectories of four samples: the gripper opens at sample 2 in the first and
-        // never in the second.
-        let (b, t) = (2, 4);
-        let mut target = vec![0.3f32; b * t * DOFS];
-        for (r, row) in target.chunks_exact_mut(DOFS).enumerate() {
-            row[DOFS - 1] = if r < t && r % t >= 2 { 0.0 } else { 1.0 };
-        }
-        let tensor = |v: &[f32]| Tensor::from_slice(v, (b, t, DOFS), &dev);
-        let y = tensor(&target)?;
-        let same = release_mse_cm2(&y, &y, &norm, &fk)?.unwrap();
-        assert!(same.to_scalar::<f32>()?.abs() < 1e-9);
-        // Off-target arm joints while the gripper is closed do not count …
-        let mut closed_off = target.clone();
-        for r in [0, 1, 4, 5, 6, 7] {
-            closed_off[r * DOFS] += 0.2;
-        }
-        let r = release_mse_cm2(&tensor(&closed_off)?, &y, &norm, &fk)?.unwrap();
-        assert!(r.to_scalar::<f32>()?.abs() < 1e-9);
-        // … while the gripper is open they do: 0.2 rad of the base at sample 3.
-        let mut open_off = target.clone();
-        open_off[3 * DOFS] += 0.2;
-        let r = release_mse_cm2(&tensor(&open_off)?, &y, &norm, &fk)?.unwrap();
-        let want = {
-            let q = |v: &[f32]| std::array::from_fn::<f64, 6, _>(|j| v[j] as f64);
-            let robot = mpn_sim::Robot::ur5()?;
-            let a = robot.fk(&q(&open_off[3 * DOFS..])).translation.vector;
-            let c = robot.fk(&q(&target[3 * DOFS..])).translation.vector;
-            // One of the two open samples differs: the mean over them halves it.
-            (a - c).norm_squared() * 1e4 / 2.0
-        };
-        let got = r.to_scalar::<f32>()? as f64;
-        assert!((got - want).abs() < 1e-3 * want.max(1.0), "{got} vs {want}");
-        // A batch whose gripper never opens has no release term.
-        let shut = vec![1.0f32; b * t * DOFS];
-        assert!(release_mse_cm2(&tensor(&shut)?, &tensor(&shut)?, &norm, &fk)?.is_none());
-        Ok(())
     }
 }

@@ -200,7 +200,7 @@ struct Throughput {
 /// An open run: its directory, config, model, optimizer and resume state.
 struct Run {
     _lock: mpn_data::lock::DirLock,
-    /// Forward kinematics for the landing term (when its weight is > 0).
+    /// Forward kinematics for the landing and release terms (when either weight is > 0).
     landing: Option<LandingFk>,
     dir: RunDir,
     cfg: RunConfig,
@@ -369,14 +369,7 @@ impl Run {
         self.model.reseed(step_seed);
         let batch =
             make_batch_with_invalid(data, chunk, p.invalid_per_batch, &self.norm, &self.device)?;
-        let terms = loss(
-            &self.model,
-            &batch,
-            p,
-            true,
-            self.landing.as_ref(),
-            Some(&self.norm),
-        )?;
+        let terms = loss(&self.model, &batch, p, true, self.landing.as_ref())?;
         let value = terms.total.to_scalar::<f32>()? as f64;
         if !value.is_finite() {
             return Err(TrainError::NotConverging(format!(

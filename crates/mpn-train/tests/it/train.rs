@@ -472,6 +472,29 @@ fn the_landing_term_trains_and_is_recorded_where_the_presets_ask_for_it() {
     for name in ["quick", "paper"] {
         assert!(load_preset(name).train.landing_loss_weight > 0.0, "{name}");
     }
+    // The release term alone (off in every preset) also trains and is recorded.
+    let rel = tmp.path().join("release");
+    run(
+        &d,
+        &rel,
+        &["train.epochs=1", "train.release_loss_weight=0.003"],
+        false,
+        None,
+    )
+    .unwrap();
+    let m = mpn_train::metrics::read_metrics(&rel.join("metrics.jsonl")).unwrap();
+    assert!(
+        m[0].train_release_cm2.is_finite() && m[0].train_release_cm2 > 1.0,
+        "{m:?}"
+    );
+    assert_eq!(
+        (m[0].train_landing_cm2, m_on[0].train_release_cm2),
+        (0.0, 0.0)
+    );
+    let e = config(&["train.release_loss_weight=-1"])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("train.release_loss_weight"), "{e}");
 }
 
 /// `assets/configs/{name}.toml`, parsed.
