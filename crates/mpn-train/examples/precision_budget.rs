@@ -55,20 +55,17 @@ fn main() -> anyhow::Result<()> {
             sentence: &s.instruction.text,
             start_joints: s.scene.start_joints,
         };
+        let demo_goal_q = *s.demo.joints.last().context("an empty demonstration")?;
         let (goal_q, trajectory, dt) = match &policy {
             Some(p) => {
                 let a = p.actions(&[obs])?.remove(0);
                 (a.goal, a.trajectory, a.dt)
             }
-            None => (
-                s.demo.joints[s.demo.joints.len() - 1],
-                s.demo.joints.clone(),
-                s.demo.dt,
-            ),
+            None => (demo_goal_q, s.demo.joints.clone(), s.demo.dt),
         };
         let bowl = s.scene.target_bowl();
         let centre = [bowl.x, bowl.y];
-        let demo_goal = tcp_xy(&robot, &s.demo.joints[s.demo.joints.len() - 1]);
+        let demo_goal = tcp_xy(&robot, &demo_goal_q);
         let goal = tcp_xy(&robot, &goal_q);
         let out = execute(&robot, &s.scene, &trajectory, dt);
         successes += out.success as u64;
