@@ -48,6 +48,10 @@ pub struct Args {
     /// resolution ablation; train a model whose `model.vision.image_*` match).
     #[arg(long, value_name = "PIXELS", value_parser = clap::value_parser!(u32).range(8..=512))]
     image_size: Option<u32>,
+    /// Scripted demonstrator instead of the preset's: `retreat` (open, then lift 8 cm) or
+    /// `hold` (open, then stay: the trajectory ends at the release pose).
+    #[arg(long, value_name = "NAME", value_parser = mpn_sim::DemoConfig::NAMES)]
+    demonstrator: Option<String>,
     /// Dataset seed (0…2^64−1).
     #[arg(long, default_value_t = 0, value_parser = parse_seed, allow_negative_numbers = true)]
     seed: u64,
@@ -60,7 +64,7 @@ pub struct Args {
     force: bool,
     /// Merge the shards of these part directories into --out and write the manifest
     /// (instead of generating).
-    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with_all = ["preset", "episodes", "validation", "shard", "image_size"])]
+    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with_all = ["preset", "episodes", "validation", "shard", "image_size", "demonstrator"])]
     merge: Vec<PathBuf>,
     /// No progress bar.
     #[arg(long)]
@@ -110,6 +114,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(px) = args.image_size {
         preset.image_size = px;
+    }
+    if let Some(d) = &args.demonstrator {
+        preset.demo = mpn_sim::DemoConfig::by_name(d)?;
     }
     let opts = GenOptions {
         config: preset.config(args.seed),

@@ -20,11 +20,49 @@ pub struct DemoConfig {
     /// TCP height above the target bowl's rim at release, metres (default 0.045: the held
     /// cube's bottom is 2.5 cm above the rim).
     pub release_clearance: f64,
-    /// Upward retreat after opening, metres (default 0.08).
+    /// Upward retreat after opening, metres (default 0.08; 0 makes the last phase a hold).
     pub retreat: f64,
     /// Fractions of the duration for: move to approach, descend, open, retreat
     /// (default `[0.40, 0.20, 0.15, 0.20]`, then 5 % hold).
     pub phases: [f64; 4],
+}
+
+impl DemoConfig {
+    /// Names accepted by [`DemoConfig::by_name`].
+    pub const NAMES: [&'static str; 2] = ["retreat", "hold"];
+
+    /// Approach, descend, open, then retreat 8 cm upward (the [`Default`]).
+    pub fn retreat() -> Self {
+        Self::default()
+    }
+
+    /// Approach, descend, open, then stay at the release pose to the end (phases
+    /// `[0.45, 0.25, 0.15, 0.10]` + 5 % hold, no retreat). The trajectory then ends where the
+    /// cube is let go, so a DMP's goal *is* the release pose: the goal is what a policy
+    /// predicts most precisely, while with a retreat the release pose is an offset from the
+    /// goal that the forcing term has to carry.
+    pub fn hold() -> Self {
+        DemoConfig {
+            retreat: 0.0,
+            phases: [0.45, 0.25, 0.15, 0.10],
+            ..Self::default()
+        }
+    }
+
+    /// The demonstrator called `name` (one of [`DemoConfig::NAMES`]).
+    pub fn by_name(name: &str) -> Result<Self, SimError> {
+        match name {
+            "retreat" => Ok(Self::retreat()),
+            "hold" => Ok(Self::hold()),
+            _ => Err(SimError::InvalidArgument {
+                what: "demonstrator",
+                message: format!(
+                    "unknown demonstrator `{name}`; expected one of {}",
+                    Self::NAMES.join(", ")
+                ),
+            }),
+        }
+    }
 }
 
 impl Default for DemoConfig {

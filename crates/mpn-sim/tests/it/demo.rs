@@ -90,6 +90,47 @@ fn demonstration_has_the_scripted_structure() {
     }
 }
 
+/// The `hold` demonstrator ends where it lets go: every sample from the release on is the
+/// release pose (so a DMP's goal is the release pose), and it succeeds as the default does.
+#[test]
+fn hold_demonstrator_ends_at_the_release_pose() {
+    let robot = Robot::ur5().unwrap();
+    let cfg = DemoConfig::by_name("hold").unwrap();
+    assert_eq!(cfg, DemoConfig::hold());
+    assert_eq!(
+        DemoConfig::by_name("retreat").unwrap(),
+        DemoConfig::default()
+    );
+    let err = DemoConfig::by_name("linger").unwrap_err().to_string();
+    assert!(err.contains("linger") && err.contains("hold"), "{err}");
+    let (mut ok, n) = (0, 40);
+    for seed in 0..n {
+        let scene = sample_scene(seed, &SceneSpec::default()).unwrap();
+        let d = demonstrate(&robot, &scene, &cfg).unwrap();
+        let release = d
+            .joints
+            .iter()
+            .position(|r| r[6] < RELEASE_THRESHOLD)
+            .unwrap();
+        // Later than the retreating demonstrator's release: the arm has arrived and stopped.
+        assert!(release > cfg.steps * 3 / 4, "release at sample {release}");
+        let q = |k: usize| -> [f64; 6] { std::array::from_fn(|i| d.joints[k][i] as f64) };
+        let at_release = robot.fk(&q(release)).translation.vector;
+        for k in release..cfg.steps {
+            let p = robot.fk(&q(k)).translation.vector;
+            assert!(
+                (p - at_release).norm() < 1e-4,
+                "sample {k} moved from the release pose"
+            );
+        }
+        let b = scene.target_bowl();
+        assert!((at_release.x - b.x).hypot(at_release.y - b.y) < 1e-3);
+        assert_eq!(d.joints[cfg.steps - 1][6], 0.0);
+        ok += usize::from(execute(&robot, &scene, &d.joints, d.dt).success);
+    }
+    assert!(ok >= n as usize - 1, "{ok}/{n}");
+}
+
 #[test]
 fn demonstration_length_and_dt_are_configurable() {
     let robot = Robot::ur5().unwrap();
