@@ -48,8 +48,8 @@ pub struct Args {
     /// resolution ablation; train a model whose `model.vision.image_*` match).
     #[arg(long, value_name = "PIXELS", value_parser = clap::value_parser!(u32).range(8..=512))]
     image_size: Option<u32>,
-    /// Scripted demonstrator instead of the preset's: `retreat` (open, then lift 8 cm) or
-    /// `hold` (open, then stay: the trajectory ends at the release pose).
+    /// Scripted demonstrator instead of the preset's `hold` (open, then stay: the trajectory
+    /// ends at the release pose): `retreat` (open, then lift 8 cm; the datasets before it).
     #[arg(long, value_name = "NAME", value_parser = mpn_sim::DemoConfig::NAMES)]
     demonstrator: Option<String>,
     /// Dataset seed (0…2^64−1).

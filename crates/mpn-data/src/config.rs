@@ -97,6 +97,10 @@ impl DataPreset {
     pub const NAMES: [&'static str; 3] = ["tiny", "quick", "paper"];
 
     /// 56 train + 8 validation episodes, 64 × 64 images, shards of 16: tests and CI.
+    ///
+    /// Every preset records the [`DemoConfig::hold`] demonstrator (the arm stays where it
+    /// lets go, so the DMP goal a policy predicts is the release pose); `gen-data
+    /// --demonstrator retreat` gives the first datasets' demonstrator.
     pub fn tiny() -> Self {
         DataPreset {
             name: "tiny".into(),
@@ -106,7 +110,7 @@ impl DataPreset {
             shard_episodes: 16,
             min_bowls: 3,
             max_bowls: 5,
-            demo: DemoConfig::default(),
+            demo: DemoConfig::hold(),
         }
     }
 
