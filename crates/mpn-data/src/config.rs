@@ -88,7 +88,10 @@ pub struct DataPreset {
     pub min_bowls: usize,
     /// Most bowls per scene (at most [`mpn_sim::MAX_BOWLS`]).
     pub max_bowls: usize,
-    /// The scripted demonstrator's settings (T = `demo.steps`, `demo.dt`).
+    /// The scripted demonstrator's settings (T = `demo.steps`, `demo.dt`). Every preset
+    /// records [`DemoConfig::hold`] (the arm stays where it lets go, so the DMP goal a policy
+    /// predicts is the release pose); `gen-data --demonstrator retreat` gives the first
+    /// datasets' demonstrator.
     pub demo: DemoConfig,
 }
 
@@ -97,10 +100,6 @@ impl DataPreset {
     pub const NAMES: [&'static str; 3] = ["tiny", "quick", "paper"];
 
     /// 56 train + 8 validation episodes, 64 × 64 images, shards of 16: tests and CI.
-    ///
-    /// Every preset records the [`DemoConfig::hold`] demonstrator (the arm stays where it
-    /// lets go, so the DMP goal a policy predicts is the release pose); `gen-data
-    /// --demonstrator retreat` gives the first datasets' demonstrator.
     pub fn tiny() -> Self {
         DataPreset {
             name: "tiny".into(),
