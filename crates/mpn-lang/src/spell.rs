@@ -27,8 +27,9 @@ pub struct Correction {
 /// Finds the vocabulary word an unknown word most likely misspells.
 #[derive(Clone, Debug, Default)]
 pub struct Corrector {
-    /// Vocabulary words by length (characters), each with its frequency rank.
-    by_len: HashMap<usize, Vec<(usize, String)>>,
+    /// Vocabulary words by length (characters), each with its frequency rank and
+    /// [`letter_mask`].
+    by_len: HashMap<usize, Vec<(usize, u64, String)>>,
     known: HashSet<String>,
     /// Preference tier of a word (lower is preferred); words in no tier come last.
     tiers: HashMap<String, usize>,
@@ -60,7 +61,7 @@ impl Corrector {
                 c.by_len
                     .entry(w.chars().count())
                     .or_default()
-                    .push((rank, w));
+                    .push((rank, letter_mask(&w), w));
             }
         }
         for (tier, words) in tiers.into_iter().enumerate() {
@@ -87,9 +88,14 @@ impl Corrector {
             return None;
         }
         let max = if len >= LONG_WORD { 2 } else { 1 };
+        let mask = letter_mask(word);
         let mut best: Option<(usize, usize, usize, &str)> = None;
         for l in len.saturating_sub(max)..=len + max {
-            for (rank, cand) in self.by_len.get(&l).into_iter().flatten() {
+            for (rank, m, cand) in self.by_len.get(&l).into_iter().flatten() {
+                // Each edit changes at most two bits of the mask: a cheap exact filter.
+                if (mask ^ m).count_ones() as usize > 2 * max {
+                    continue;
+                }
                 let d = strsim::osa_distance(word, cand);
                 if d > max {
                     continue;
@@ -103,6 +109,13 @@ impl Corrector {
         }
         best.map(|(_, _, _, w)| w.to_string())
     }
+}
+
+/// The set of a word's letters as bits (letter code mod 64). An insertion or a deletion
+/// changes at most one bit, a substitution two, a transposition none; so two words `d`
+/// edits apart have masks that differ in at most `2·d` bits.
+fn letter_mask(w: &str) -> u64 {
+    w.chars().fold(0, |m, c| m | 1 << (c as u32 % 64))
 }
 
 /// Lowercase letters only (ASCII or not): numbers, punctuation and mixed tokens are never
@@ -157,5 +170,35 @@ mod tests {
         assert_eq!(c.correct("xq"), None, "too short");
         assert_eq!(c.correct("zzzzzz"), None, "nothing close");
         assert_eq!(c.correct("p1nk"), None, "not a plain word");
+    }
+
+    /// `a` after `edits` (kind, position, letter): insert, delete, substitute, transpose.
+    fn edited(a: &str, edits: &[(u8, usize, char)]) -> String {
+        let mut w: Vec<char> = a.chars().collect();
+        for &(kind, at, c) in edits {
+            let n = w.len();
+            match kind {
+                0 => w.insert(at % (n + 1), c),
+                1 if n > 0 => drop(w.remove(at % n)),
+                2 if n > 0 => w[at % n] = c,
+                3 if n > 1 => w.swap(at % (n - 1), at % (n - 1) + 1),
+                _ => {}
+            }
+        }
+        w.into_iter().collect()
+    }
+
+    proptest::proptest! {
+        /// The mask filter is exact: it never skips a word within the edit budget.
+        #[test]
+        fn letter_masks_bound_the_edit_distance(
+            a in "[a-eé]{0,10}",
+            edits in proptest::collection::vec((0u8..4, 0usize..64, proptest::char::range('a', 'f')), 0..4),
+        ) {
+            let b = edited(&a, &edits);
+            let d = strsim::osa_distance(&a, &b);
+            let bits = (letter_mask(&a) ^ letter_mask(&b)).count_ones() as usize;
+            proptest::prop_assert!(bits <= 2 * d, "{a} / {b}: {bits} bits, {d} edits");
+        }
     }
 }

@@ -219,12 +219,7 @@ impl MpnPolicy {
             self.model.reseed_groups(&seeds);
             let rows: Vec<u32> = (0..n).flat_map(|_| 0..b as u32).collect();
             let rows = Tensor::from_vec(rows, n * b, &self.device)?;
-            let stacked = MpnInput {
-                images: input.images.index_select(&rows, 0)?,
-                tokens: input.tokens.index_select(&rows, 0)?,
-                start: input.start.index_select(&rows, 0)?,
-            };
-            let goal = self.model.goal_t(&stacked, true)?;
+            let goal = self.model.goal_stacked_t(&input, &rows)?;
             for (r, g) in self.goals_of(&goal)?.into_iter().enumerate() {
                 out[r % b].push(g);
             }

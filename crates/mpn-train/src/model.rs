@@ -382,11 +382,41 @@ impl Mpn {
     fn hidden_t(&self, input: &MpnInput, train: bool) -> Result<Tensor> {
         let train = train.then_some(&self.rng);
         let e_s = self.language.encode_t(&input.tokens, train)?;
-        let e_s = drop_t(&self.sentence_dropout, &e_s, train)?;
-        let e = self.vision.encode_t(&input.images, &e_s, train)?;
+        self.hidden_from_sentence(&e_s, &input.images, train)
+    }
+
+    /// `hidden_t` from the sentence encoder's output `e_s` on.
+    fn hidden_from_sentence(
+        &self,
+        e_s: &Tensor,
+        images: &Tensor,
+        train: Option<&DropoutRng>,
+    ) -> Result<Tensor> {
+        let e_s = drop_t(&self.sentence_dropout, e_s, train)?;
+        let e = self.vision.encode_t(images, &e_s, train)?;
         let e = drop_t(&self.embedding_dropout, &e, train)?;
         let h = self.shared.forward(&e)?.relu()?;
         drop_t(&self.dropout, &h, train)
+    }
+
+    /// Goals of stochastic passes (dropout on) over the observations of `input` stacked
+    /// in the order `rows` (indices into its batch), what MC-dropout sampling runs; the same
+    /// as [`Mpn::goal_t`] on the stacked input. Without dropout in the sentence encoder
+    /// (which then draws no masks) its output is the same for every copy of an observation,
+    /// so it runs once per observation instead of once per row.
+    pub fn goal_stacked_t(&self, input: &MpnInput, rows: &Tensor) -> Result<Tensor> {
+        let rng = Some(&self.rng);
+        let e_s = if self.cfg.language.dropout == 0.0 {
+            self.language
+                .encode_t(&input.tokens, None)?
+                .index_select(rows, 0)?
+        } else {
+            self.language
+                .encode_t(&input.tokens.index_select(rows, 0)?, rng)?
+        };
+        let images = input.images.index_select(rows, 0)?;
+        let h = self.hidden_from_sentence(&e_s, &images, rng)?;
+        self.goal_head.forward_t(&h, rng)
     }
 
     /// DMP parameters only (no rollout). `train` turns dropout on (training and MC passes),

@@ -127,23 +127,38 @@ impl RowSpan {
     }
 }
 
-/// Writes the `N` values of a column-matrix row with span `span` for the image `plane` into
-/// `dst` (pre-zeroed: padding positions are left untouched).
-fn im2col_block<T: Float>(plane: &[T], g: &Im2ColGeometry, span: &RowSpan, dst: &mut [T]) {
-    let (w, s, p, ow_n) = (g.width, g.stride, g.padding, g.out_w());
+/// Appends the `N` values of a column-matrix row with span `span` (`None`: the row lies
+/// wholly in the padding) for the image `plane` to `dst`, zeros included, so that no buffer
+/// has to be zero-filled first.
+fn push_im2col_block<T: Float>(
+    plane: &[T],
+    g: &Im2ColGeometry,
+    span: Option<&RowSpan>,
+    dst: &mut Vec<T>,
+) {
+    let (w, s, p, oh_n, ow_n) = (g.width, g.stride, g.padding, g.out_h(), g.out_w());
+    let zero = T::default();
+    let pad = |dst: &mut Vec<T>, k: usize| dst.resize(dst.len() + k, zero);
+    let Some(span) = span else {
+        pad(dst, oh_n * ow_n);
+        return;
+    };
     let len = span.cols.len();
+    pad(dst, span.rows.start * ow_n);
     for oh in span.rows.clone() {
         let src = &plane[(oh * s + span.i - p) * w + span.iw0..];
-        let drow = &mut dst[oh * ow_n + span.cols.start..][..len];
+        pad(dst, span.cols.start);
         if s == 1 {
-            drow.copy_from_slice(&src[..len]);
+            dst.extend_from_slice(&src[..len]);
+        } else if src.len() >= len * s {
+            // Whole strides: a form the compiler vectorises, unlike `step_by`.
+            dst.extend(src[..len * s].chunks_exact(s).map(|c| c[0]));
         } else {
-            let src = &src[..(len - 1) * s + 1];
-            for (t, d) in drow.iter_mut().enumerate() {
-                *d = src[t * s];
-            }
+            dst.extend(src[..(len - 1) * s + 1].iter().step_by(s).copied());
         }
+        pad(dst, ow_n - span.cols.end);
     }
+    pad(dst, (oh_n - span.rows.end) * ow_n);
 }
 
 /// Adds row `r` of the column matrix (`N` values in `src`) into its image `plane`.
@@ -168,27 +183,18 @@ fn col2im_block<T: Float>(src: &[T], g: &Im2ColGeometry, r: usize, plane: &mut [
     }
 }
 
-/// im2col of the `bc` images in `x` (`(bc, C, H, W)`, contiguous) into `cols` (the
-/// `(K, bc·N)` matrix, pre-zeroed); parallel over rows when `par`.
-fn im2col_into<T: Float>(cols: &mut [T], x: &[T], bc: usize, g: &Im2ColGeometry, par: bool) {
-    let (hw, n) = (g.height * g.width, g.pixels());
-    if n == 0 || hw == 0 {
-        return;
-    }
+/// Appends the im2col of the `bc` images in `x` (`(bc, C, H, W)`, contiguous), the
+/// `(K, bc·N)` matrix, to `cols` row by row.
+fn push_im2col<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeometry) {
+    let hw = g.height * g.width;
     let k2 = g.kernel_h * g.kernel_w;
-    let f = |(r, row): (usize, &mut [T])| {
-        let Some(span) = RowSpan::of(g, r) else {
-            return;
-        };
-        for (bi, dst) in row.chunks_exact_mut(n).enumerate() {
+    cols.reserve(g.rows() * bc * g.pixels());
+    for r in 0..g.rows() {
+        let span = RowSpan::of(g, r);
+        for bi in 0..bc {
             let plane = &x[(bi * g.channels + r / k2) * hw..][..hw];
-            im2col_block(plane, g, &span, dst);
+            push_im2col_block(plane, g, span.as_ref(), cols);
         }
-    };
-    if par {
-        cols.par_chunks_mut(bc * n).enumerate().for_each(f);
-    } else {
-        cols.chunks_mut(bc * n).enumerate().for_each(f);
     }
 }
 
@@ -219,14 +225,11 @@ pub(super) fn col2im<T: Float>(cols: &[T], bc: usize, g: &Im2ColGeometry, dx: &m
 pub(super) fn stacked_cols<T: Float>(inputs: &[(&[T], &Im2ColGeometry)], bc: usize) -> Vec<T> {
     let bn = bc * inputs.first().map_or(0, |(_, g)| g.pixels());
     let rows = inputs.iter().map(|(_, g)| g.rows()).sum::<usize>() + 1;
-    let mut cols = vec![T::default(); rows * bn];
-    let mut rest = &mut cols[..];
+    let mut cols = Vec::with_capacity(rows * bn);
     for (x, g) in inputs {
-        let (part, tail) = rest.split_at_mut(g.rows() * bn);
-        im2col_into(part, x, bc, g, false);
-        rest = tail;
+        push_im2col(&mut cols, x, bc, g);
     }
-    rest.fill(T::one());
+    cols.resize(rows * bn, T::one());
     cols
 }
 
@@ -253,8 +256,8 @@ impl CustomOp1 for Im2Col {
         let shape = Shape::from((g.rows(), b * g.pixels()));
         let out = with_float!(self.name(), s.dtype(), T => {
             let x = contiguous::<T>(s, l, self.name())?;
-            let mut cols = vec![T::default(); b * g.rows() * g.pixels()];
-            im2col_into(&mut cols, x, b, g, true);
+            let mut cols = Vec::new();
+            push_im2col(&mut cols, x, b, g);
             T::to_cpu_storage_owned(cols)
         });
         Ok((out, shape))
@@ -374,7 +377,7 @@ mod tests {
 
     #[test]
     fn im2col_matches_the_formula_on_both_paths() {
-        // The op (parallel) and the fused ops' stacked columns (sequential) share one kernel;
+        // The op and the fused ops' stacked columns share one kernel;
         // both must match the per-element formula for every stride, padding and kernel.
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for _ in 0..200 {
