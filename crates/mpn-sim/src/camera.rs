@@ -100,6 +100,55 @@ impl Frame {
     }
 }
 
+/// The pixels `lo ≤ (i, j) ≤ hi` whose rays can meet a box (see [`Frame::pixel_rect`]).
+struct PixelRect {
+    lo: [f64; 2],
+    hi: [f64; 2],
+}
+
+impl PixelRect {
+    fn contains(&self, i: u32, j: u32) -> bool {
+        let (i, j) = (i as f64, j as f64);
+        i >= self.lo[0] && i <= self.hi[0] && j >= self.lo[1] && j <= self.hi[1]
+    }
+}
+
+impl Frame {
+    /// The unit direction of the ray through the centre of pixel `(i, j)`.
+    fn ray_dir(&self, i: u32, j: u32) -> Vector3<f64> {
+        let x = 2.0 * (i as f64 + 0.5) / self.w - 1.0;
+        let y = 1.0 - 2.0 * (j as f64 + 0.5) / self.h;
+        (self.fwd + self.right * (x * self.tan_x) + self.up * (y * self.tan_y)).normalize()
+    }
+
+    /// The pixels whose rays can meet `aabb`: every point of a box in front of the camera
+    /// projects inside the hull of its corners' projections, so a pixel outside their
+    /// bounding rectangle (widened by a pixel against rounding) cannot see the box. A box
+    /// reaching behind the camera gets every pixel.
+    fn pixel_rect(&self, aabb: &Aabb) -> PixelRect {
+        let mut r = PixelRect {
+            lo: [f64::INFINITY; 2],
+            hi: [f64::NEG_INFINITY; 2],
+        };
+        for c in aabb.vertices() {
+            let d = Vector3::new(c.x as f64, c.y as f64, c.z as f64) - self.eye;
+            let z = d.dot(&self.fwd);
+            // Inverse of `ray_dir`.
+            let i = (d.dot(&self.right) / z / self.tan_x + 1.0) * self.w / 2.0 - 0.5;
+            let j = (1.0 - d.dot(&self.up) / z / self.tan_y) * self.h / 2.0 - 0.5;
+            if !(z > 1e-6 && i.is_finite() && j.is_finite()) {
+                return PixelRect {
+                    lo: [f64::NEG_INFINITY; 2],
+                    hi: [f64::INFINITY; 2],
+                };
+            }
+            r.lo = [r.lo[0].min(i.floor() - 1.0), r.lo[1].min(j.floor() - 1.0)];
+            r.hi = [r.hi[0].max(i.ceil() + 1.0), r.hi[1].max(j.ceil() + 1.0)];
+        }
+        r
+    }
+}
+
 /// Pixel coordinates `(u, v)` of a base-frame point (`u` rightwards, `v` downwards; pixel
 /// `(i, j)` covers `[i, i+1) × [j, j+1)`), or `None` when it is behind the camera or outside
 /// the image.
@@ -214,6 +263,7 @@ fn render_solids(solids: &[Solid], cam: &CameraConfig) -> RgbImage {
         TABLE_RGB[2] as f64,
     ];
     let origin = Vector::new(f.eye.x as f32, f.eye.y as f32, f.eye.z as f32);
+    let rects: Vec<PixelRect> = solids.iter().map(|s| f.pixel_rect(&s.aabb)).collect();
     let shade = |albedo: &[f64; 3], n: Vector3<f64>| -> Rgb<u8> {
         let k = ambient + (1.0 - ambient) * n.dot(&light).max(0.0);
         Rgb(std::array::from_fn(|i| {
@@ -221,15 +271,13 @@ fn render_solids(solids: &[Solid], cam: &CameraConfig) -> RgbImage {
         }))
     };
     for j in 0..cam.height {
-        let y = 1.0 - 2.0 * (j as f64 + 0.5) / f.h;
         for i in 0..cam.width {
-            let x = 2.0 * (i as f64 + 0.5) / f.w - 1.0;
-            let d = (f.fwd + f.right * (x * f.tan_x) + f.up * (y * f.tan_y)).normalize();
+            let d = f.ray_dir(i, j);
             let ray = Ray::new(origin, Vector::new(d.x as f32, d.y as f32, d.z as f32));
             let mut best = f32::MAX;
             let mut hit: Option<(usize, Vector)> = None;
-            for (bi, b) in solids.iter().enumerate() {
-                if b.aabb.cast_local_ray(&ray, best, true).is_none() {
+            for (bi, (b, r)) in solids.iter().zip(&rects).enumerate() {
+                if !r.contains(i, j) || b.aabb.cast_local_ray(&ray, best, true).is_none() {
                     continue;
                 }
                 for (pose, s) in &b.parts {
@@ -340,4 +388,42 @@ pub fn save_png(img: &RgbImage, path: &Path) -> Result<(), SimError> {
             file: path.to_path_buf(),
             message: e.to_string(),
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// The culling rectangle is exact: no pixel outside it sees the box.
+        #[test]
+        fn every_pixel_that_sees_a_box_is_in_its_rect(
+            c in (0.15f32..0.75, -0.3f32..0.3, 0.0f32..0.4),
+            h in (0.005f32..0.3, 0.005f32..0.3, 0.005f32..0.3),
+            size in prop_oneof![Just(32u32), Just(96), Just(128)],
+        ) {
+            let cam = CameraConfig { width: size, height: size, ..CameraConfig::default() };
+            let f = Frame::new(&cam).unwrap();
+            let aabb = Aabb::new(
+                Vector::new(c.0 - h.0, c.1 - h.1, c.2 - h.2),
+                Vector::new(c.0 + h.0, c.1 + h.1, c.2 + h.2),
+            );
+            let rect = f.pixel_rect(&aabb);
+            let origin = Vector::new(f.eye.x as f32, f.eye.y as f32, f.eye.z as f32);
+            let mut seen = 0;
+            for j in 0..size {
+                for i in 0..size {
+                    let d = f.ray_dir(i, j);
+                    let ray = Ray::new(origin, Vector::new(d.x as f32, d.y as f32, d.z as f32));
+                    if aabb.cast_local_ray(&ray, f32::MAX, true).is_some() {
+                        seen += 1;
+                        prop_assert!(rect.contains(i, j), "pixel ({i}, {j}) sees the box");
+                    }
+                }
+            }
+            prop_assert!(seen > 0, "the box is in view");
+        }
+    }
 }
