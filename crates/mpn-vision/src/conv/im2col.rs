@@ -150,9 +150,9 @@ fn push_im2col_block<T: Float>(
         pad(dst, span.cols.start);
         if s == 1 {
             dst.extend_from_slice(&src[..len]);
-        } else if src.len() >= len * s {
-            // Whole strides: a form the compiler vectorises, unlike `step_by`.
-            dst.extend(src[..len * s].chunks_exact(s).map(|c| c[0]));
+        } else if s == 2 && src.len() >= 2 * len {
+            // A constant stride the compiler turns into vector shuffles, unlike `step_by`.
+            dst.extend(src[..2 * len].chunks_exact(2).map(|c| c[0]));
         } else {
             dst.extend(src[..(len - 1) * s + 1].iter().step_by(s).copied());
         }
