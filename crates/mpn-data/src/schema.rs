@@ -1,6 +1,6 @@
 //! The on-disk schema in one place: the format tag and version, the names, dtypes and
 //! per-episode shapes of every shard tensor, and the layout constants they use. The
-//! encoder and decoder in [`crate::shard`] and the manifest refer to these names only.
+//! encoder and decoder in the `shard` module and the manifest refer to these names only.
 
 use std::collections::BTreeMap;
 

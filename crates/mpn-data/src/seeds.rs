@@ -43,7 +43,8 @@ pub const TAG_CALIBRATION: u8 = 7;
 /// Bit position of the attempt number in the index passed to [`eval_seed`] by
 /// [`scenario_seed`].
 const ATTEMPT_SHIFT: u32 = 40;
-/// Highest evaluation scenario index: indices live in the low [`ATTEMPT_SHIFT`] bits.
+/// Highest evaluation scenario index: indices live in the low `ATTEMPT_SHIFT` (40) bits,
+/// the resampling attempt above them.
 pub const MAX_SCENARIO_INDEX: u64 = (1 << ATTEMPT_SHIFT) - 1;
 
 /// The splitmix64 output function (a bijection of `u64`).

@@ -27,7 +27,7 @@ fn bad_sentence(message: String) -> EvalError {
 /// The form of a typed command the policy sees: lowercase, ASCII punctuation replaced by
 /// spaces, words separated by single spaces (what the instruction generator produces).
 ///
-/// Errors (never a panic): more than [`MAX_SENTENCE_CHARS`] characters; a control
+/// Errors (never a panic): more than `MAX_SENTENCE_CHARS` (2048) characters; a control
 /// character other than whitespace (tabs and newlines count as spaces); nothing left
 /// after normalization (empty, whitespace or punctuation only); more than
 /// [`MAX_SENTENCE_WORDS`] words. Anything else — non-ASCII letters, emoji, made-up words —

@@ -98,6 +98,8 @@ pub struct EvalOptions {
     pub uncertainty_tag: u8,
     /// Keep the per-episode records in the report (needed by [`write_report`]'s histograms
     /// and scene panels).
+    ///
+    /// [`write_report`]: crate::write_report
     pub keep_episodes: bool,
 }
 

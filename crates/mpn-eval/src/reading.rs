@@ -43,12 +43,12 @@ pub struct WordReading {
     /// The feature it names.
     pub feature: Condition,
     /// The values it may mean (one, or two for a colour between two bowl colours):
-    /// `large`, `round`, `pink`, …; none for a colour no bowl has ([`NEUTRAL_CHROMA`]).
+    /// `large`, `round`, `pink`, …; none for a colour no bowl has (`NEUTRAL_CHROMA`).
     pub values: Vec<String>,
     /// Where the reading comes from.
     pub source: ReadingSource,
     /// Whether a negation governs it (`not round`, `isn't red`, `non-square`): the target
-    /// is then a bowl *without* these values ([`NEGATIONS`]).
+    /// is then a bowl *without* these values (`NEGATIONS`).
     #[serde(default)]
     pub negated: bool,
 }
@@ -76,7 +76,7 @@ pub struct NamedTarget {
     /// Words that describe the carried object (`red` in `the red cube`), not a bowl.
     #[serde(default)]
     pub object_words: Vec<String>,
-    /// Colour words without hue (`white`, `grey`; [`NEUTRAL_CHROMA`]): no bowl fits them.
+    /// Colour words without hue (`white`, `grey`; `NEUTRAL_CHROMA`): no bowl fits them.
     #[serde(default)]
     pub neutral_colours: Vec<String>,
 }

@@ -272,6 +272,8 @@ pub struct Timing {
 }
 
 /// Everything [`evaluate`] measured. See `docs/evaluation.md` for the JSON form.
+///
+/// [`evaluate`]: crate::evaluate
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
     /// The evaluated policy's label.
@@ -295,6 +297,8 @@ pub struct EvalReport {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shard: Option<[usize; 2]>,
     /// Per-episode records (empty unless [`EvalOptions::keep_episodes`]).
+    ///
+    /// [`EvalOptions::keep_episodes`]: crate::EvalOptions::keep_episodes
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub episodes: Vec<EpisodeRecord>,
 }

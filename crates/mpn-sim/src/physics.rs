@@ -39,6 +39,10 @@ pub fn validate_trajectory(robot: &Robot, traj: &[[f32; 7]], dt: f64) -> Result<
 ///
 /// This is [`World::step`] for every sample (until the outcome is decided) and then
 /// [`World::finish`].
+///
+/// [`RELEASE_THRESHOLD`]: crate::outcome::RELEASE_THRESHOLD
+/// [`REST_DURATION`]: crate::outcome::REST_DURATION
+/// [`MAX_SETTLE_TIME`]: crate::outcome::MAX_SETTLE_TIME
 pub fn execute(robot: &Robot, scene: &Scene, traj: &[[f32; 7]], dt: f64) -> Outcome {
     if let Err(f) = validate_trajectory(robot, traj, dt) {
         return rejected(robot, scene, f);

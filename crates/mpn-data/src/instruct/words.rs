@@ -162,7 +162,7 @@ pub fn color_words(c: Color) -> Lexicon {
 }
 
 /// Synonyms of a size, with the comparative and superlative forms of each that the
-/// grounded lexicon lists (`bigger`, `smallest`, …; see [`super::morphology`]). A form is
+/// grounded lexicon lists (`bigger`, `smallest`, …; see the `morphology` module). A form is
 /// held out when its base word is, and the superlative of the first (canonical) word of
 /// each size is held out too (`largest`, `smallest`), so held-out commands test degree
 /// forms the network never saw.
@@ -267,7 +267,7 @@ const fn h(text: &'static str) -> Template {
     }
 }
 
-/// Every template; [`Instruction::template`] indexes this list.
+/// Every template; [`Instruction::template`](super::Instruction::template) indexes this list.
 pub const TEMPLATES: [Template; 34] = [
     t("{move} towards the {tgt}"),
     t("{move} toward the {tgt}"),
