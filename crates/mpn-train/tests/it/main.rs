@@ -1,4 +1,5 @@
 //! Integration tests of the public `mpn-train` API.
 mod language;
+mod mc;
 mod optim;
 mod train;

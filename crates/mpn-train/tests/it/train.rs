@@ -11,7 +11,7 @@ fn config_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/configs/tiny.toml")
 }
 
-fn config(overrides: &[&str]) -> Result<RunConfig, TrainError> {
+pub(crate) fn config(overrides: &[&str]) -> Result<RunConfig, TrainError> {
     let text = std::fs::read_to_string(config_path()).unwrap();
     let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
     RunConfig::from_toml(&text, &config_path(), &o)
