@@ -98,6 +98,53 @@ impl Frame {
             h,
         })
     }
+
+    /// The unit direction of the ray through the centre of pixel `(i, j)`.
+    fn ray_dir(&self, i: u32, j: u32) -> Vector3<f64> {
+        let x = 2.0 * (i as f64 + 0.5) / self.w - 1.0;
+        let y = 1.0 - 2.0 * (j as f64 + 0.5) / self.h;
+        (self.fwd + self.right * (x * self.tan_x) + self.up * (y * self.tan_y)).normalize()
+    }
+
+    /// Image coordinates `(u, v)` of a base-frame point (see [`project`]; not clipped to
+    /// the image), or `None` when it is not in front of the camera.
+    fn image_coords(&self, p: Vector3<f64>) -> Option<(f64, f64)> {
+        let d = p - self.eye;
+        let z = d.dot(&self.fwd);
+        if z.is_nan() || z <= 1e-9 {
+            return None;
+        }
+        let x = d.dot(&self.right) / z / self.tan_x;
+        let y = d.dot(&self.up) / z / self.tan_y;
+        Some(((x + 1.0) / 2.0 * self.w, (1.0 - y) / 2.0 * self.h))
+    }
+
+    /// The pixels whose rays can meet `aabb`: every point of a box in front of the camera
+    /// projects inside the hull of its corners' projections, so a pixel outside their
+    /// bounding rectangle (widened by a pixel against rounding) cannot see the box. A box
+    /// reaching behind the camera gets every pixel.
+    fn pixel_rect(&self, aabb: &Aabb) -> PixelRect {
+        let mut r = PixelRect {
+            lo: [f64::INFINITY; 2],
+            hi: [f64::NEG_INFINITY; 2],
+        };
+        for c in aabb.vertices() {
+            let uv = self.image_coords(Vector3::new(c.x as f64, c.y as f64, c.z as f64));
+            // Pixel `(i, j)`'s ray passes through `(u, v) = (i + ½, j + ½)`.
+            let Some((i, j)) = uv
+                .map(|(u, v)| (u - 0.5, v - 0.5))
+                .filter(|(i, j)| i.is_finite() && j.is_finite())
+            else {
+                return PixelRect {
+                    lo: [f64::NEG_INFINITY; 2],
+                    hi: [f64::INFINITY; 2],
+                };
+            };
+            r.lo = [r.lo[0].min(i.floor() - 1.0), r.lo[1].min(j.floor() - 1.0)];
+            r.hi = [r.hi[0].max(i.ceil() + 1.0), r.hi[1].max(j.ceil() + 1.0)];
+        }
+        r
+    }
 }
 
 /// The pixels `lo ≤ (i, j) ≤ hi` whose rays can meet a box (see [`Frame::pixel_rect`]).
@@ -113,56 +160,12 @@ impl PixelRect {
     }
 }
 
-impl Frame {
-    /// The unit direction of the ray through the centre of pixel `(i, j)`.
-    fn ray_dir(&self, i: u32, j: u32) -> Vector3<f64> {
-        let x = 2.0 * (i as f64 + 0.5) / self.w - 1.0;
-        let y = 1.0 - 2.0 * (j as f64 + 0.5) / self.h;
-        (self.fwd + self.right * (x * self.tan_x) + self.up * (y * self.tan_y)).normalize()
-    }
-
-    /// The pixels whose rays can meet `aabb`: every point of a box in front of the camera
-    /// projects inside the hull of its corners' projections, so a pixel outside their
-    /// bounding rectangle (widened by a pixel against rounding) cannot see the box. A box
-    /// reaching behind the camera gets every pixel.
-    fn pixel_rect(&self, aabb: &Aabb) -> PixelRect {
-        let mut r = PixelRect {
-            lo: [f64::INFINITY; 2],
-            hi: [f64::NEG_INFINITY; 2],
-        };
-        for c in aabb.vertices() {
-            let d = Vector3::new(c.x as f64, c.y as f64, c.z as f64) - self.eye;
-            let z = d.dot(&self.fwd);
-            // Inverse of `ray_dir`.
-            let i = (d.dot(&self.right) / z / self.tan_x + 1.0) * self.w / 2.0 - 0.5;
-            let j = (1.0 - d.dot(&self.up) / z / self.tan_y) * self.h / 2.0 - 0.5;
-            if !(z > 1e-6 && i.is_finite() && j.is_finite()) {
-                return PixelRect {
-                    lo: [f64::NEG_INFINITY; 2],
-                    hi: [f64::INFINITY; 2],
-                };
-            }
-            r.lo = [r.lo[0].min(i.floor() - 1.0), r.lo[1].min(j.floor() - 1.0)];
-            r.hi = [r.hi[0].max(i.ceil() + 1.0), r.hi[1].max(j.ceil() + 1.0)];
-        }
-        r
-    }
-}
-
 /// Pixel coordinates `(u, v)` of a base-frame point (`u` rightwards, `v` downwards; pixel
 /// `(i, j)` covers `[i, i+1) × [j, j+1)`), or `None` when it is behind the camera or outside
 /// the image.
 pub fn project(cam: &CameraConfig, p: [f64; 3]) -> Option<(f32, f32)> {
     let f = Frame::new(cam)?;
-    let d = Vector3::from(p) - f.eye;
-    let z = d.dot(&f.fwd);
-    if z.is_nan() || z <= 1e-9 {
-        return None;
-    }
-    let x = d.dot(&f.right) / z / f.tan_x;
-    let y = d.dot(&f.up) / z / f.tan_y;
-    let u = (x + 1.0) / 2.0 * f.w;
-    let v = (1.0 - y) / 2.0 * f.h;
+    let (u, v) = f.image_coords(Vector3::from(p))?;
     (u >= 0.0 && u < f.w && v >= 0.0 && v < f.h).then_some((u as f32, v as f32))
 }
 

@@ -435,7 +435,8 @@ impl Mpn {
         Ok((weights, goal))
     }
 
-    /// The goal head only (what MC-dropout sampling needs; the weights head is skipped).
+    /// The goal head only, the weights head skipped, over `input` as given (MC-dropout
+    /// sampling over stacked copies uses [`Mpn::goal_stacked_t`]).
     pub fn goal_t(&self, input: &MpnInput, train: bool) -> Result<Tensor> {
         let h = self.hidden_t(input, train)?;
         self.goal_head.forward_t(&h, train.then_some(&self.rng))
