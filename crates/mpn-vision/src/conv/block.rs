@@ -3,12 +3,12 @@
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor, WithDType};
-use rayon::prelude::*;
 
-use super::chunk::{chunk_images, sum_transposed, to_images, to_matrix};
+use super::chunk::{chunk_images, images_product, sum_transposed, to_matrix};
+use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
-use super::{contiguous, runs_custom_ops, slices_of, with_slice, Float};
+use super::{contiguous, pool, runs_custom_ops, slices_of, Float};
 
 /// The whole residual block as one custom op on `(x, [W1 | b1] ⧺ [W2 | Ws | b2 + bs])`; see
 /// [`residual_block`].
@@ -61,21 +61,17 @@ impl BlockOp {
         let dev = candle_core::Device::Cpu;
         if !out.is_empty() {
             let chunk = self.chunk(b, std::mem::size_of::<T>());
-            let w1 = Tensor::from_slice(&w[..c * k1], (c, k1), &dev)?;
-            let w2 = Tensor::from_slice(&w[c * k1..], (c, k2), &dev)?;
-            out.par_chunks_mut(chunk * c * n)
-                .zip(h.par_chunks_mut(chunk * c * n))
-                .enumerate()
-                .try_for_each(|(ci, (out_c, h_c))| -> candle_core::Result<()> {
-                    let (b0, bc) = (ci * chunk, out_c.len() / (c * n));
-                    let x_c = &x[b0 * img..(b0 + bc) * img];
-                    let cols1 = Tensor::from_vec(self.cols1(x_c, bc), (k1, bc * n), &dev)?;
-                    let hp = w1.matmul(&cols1)?; // (C, bc·N)
-                    with_slice::<T, _>(&hp, |hp| to_images(hp, c, bc, n, true, h_c))?;
-                    let cols2 = Tensor::from_vec(self.cols2(h_c, x_c, bc), (k2, bc * n), &dev)?;
-                    let y = w2.matmul(&cols2)?; // (C, bc·N)
-                    with_slice::<T, _>(&y, |y| to_images(y, c, bc, n, true, out_c))
-                })?;
+            let w1 = Mat::rows(&w[..c * k1], c, k1, k1);
+            let w2 = Mat::rows(&w[c * k1..], c, k2, k2);
+            let chunks = out
+                .chunks_mut(chunk * c * n)
+                .zip(h.chunks_mut(chunk * c * n));
+            pool::map(chunks.collect(), |ci, (out_c, h_c)| {
+                let (b0, bc) = (ci * chunk, out_c.len() / (c * n));
+                let x_c = &x[b0 * img..(b0 + bc) * img];
+                images_product(w1, &self.cols1(x_c, bc), bc, n, true, h_c)?;
+                images_product(w2, &self.cols2(h_c, x_c, bc), bc, n, true, out_c)
+            })?;
         }
         let h = Tensor::from_vec(h, (b, c, self.g1.out_h(), self.g1.out_w()), &dev)?;
         if let Ok(mut slot) = self.h.lock() {
@@ -103,14 +99,21 @@ impl BlockOp {
         let chunk = self.chunk(b, std::mem::size_of::<T>());
         let n_chunks = b.div_ceil(chunk);
         let dev = candle_core::Device::Cpu;
+        // Transposed weights without the bias column, for the input gradients.
         let w = w.detach();
         let w1 = w.narrow(0, 0, c * k1)?.reshape((c, k1))?;
         let w2 = w.narrow(0, c * k1, c * k2)?.reshape((c, k2))?;
-        // Transposed weights without the bias column, for the input gradients.
-        let w1t = w1.narrow(1, 0, r1)?.t()?.contiguous()?; // (K1, C)
-        let w2t = w2.narrow(1, 0, r2 + rs)?.t()?.contiguous()?; // (K2 + Ks, C)
+        let w1t: Vec<T> = w1
+            .narrow(1, 0, r1)?
+            .t()?
+            .contiguous()?
+            .flatten_all()?
+            .to_vec1()?;
+        let w2t: Vec<T> =
+            (w2.narrow(1, 0, r2 + rs)?.t()?.contiguous()?.flatten_all()?).to_vec1()?;
+        let (w1t, w2t) = (Mat::rows(&w1t, r1, c, c), Mat::rows(&w2t, r2 + rs, c, c));
         let mut dx = vec![T::default(); if want_x { b * img } else { 0 }];
-        let mut dx_chunks: Vec<Option<&mut [T]>> = if want_x {
+        let dx_chunks: Vec<Option<&mut [T]>> = if want_x {
             dx.chunks_mut(chunk * img).map(Some).collect()
         } else {
             (0..n_chunks).map(|_| None).collect()
@@ -123,54 +126,51 @@ impl BlockOp {
         let sl = slices_of::<T>(&guards)?;
         let (x, h, res, dy) = (sl[0], sl[1], sl[2], sl[3]);
         let per = c * n;
-        let parts = dx_chunks
-            .par_iter_mut()
-            .enumerate()
-            .map(
-                |(ci, dx_c)| -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-                    let (b0, bc) = (ci * chunk, chunk.min(b - ci * chunk));
-                    let x_c = &x[b0 * img..(b0 + bc) * img];
-                    let span = b0 * per..(b0 + bc) * per;
-                    let (h_c, res_c, dy_c) = (&h[span.clone()], &res[span.clone()], &dy[span]);
-                    // Second matmul: y = relu(W2 @ [cols(h); cols(x); 1]).
-                    let d2 = to_matrix(dy_c, Some(res_c), c, bc, n);
-                    let d2 = Tensor::from_vec(d2, (c, bc * n), &dev)?;
-                    let dw2t = if want_w {
-                        let cols2 = Tensor::from_vec(self.cols2(h_c, x_c, bc), (k2, bc * n), &dev)?;
-                        Some(cols2.matmul(&d2.t()?)?) // (K2, C)
-                    } else {
-                        None
-                    };
-                    let dcols2 = w2t.matmul(&d2)?; // (K2 + Ks, bc·N)
-                    let mut dh = vec![T::default(); bc * per];
-                    with_slice::<T, _>(&dcols2, |dc| {
-                        col2im(&dc[..r2 * bc * n], bc, &self.g2, &mut dh, false);
-                        if let Some(dx_c) = dx_c.as_deref_mut() {
-                            col2im(&dc[r2 * bc * n..], bc, &self.gs, dx_c, false);
-                        }
-                    })?;
-                    // First matmul: h = relu(W1 @ [cols(x); 1]).
-                    let d1 = to_matrix(&dh, Some(h_c), c, bc, n);
-                    let d1 = Tensor::from_vec(d1, (c, bc * n), &dev)?;
-                    let dw1t = if want_w {
-                        let cols1 = Tensor::from_vec(self.cols1(x_c, bc), (k1, bc * n), &dev)?;
-                        Some(cols1.matmul(&d1.t()?)?) // (K1, C)
-                    } else {
-                        None
-                    };
-                    if let Some(dx_c) = dx_c.as_deref_mut() {
-                        let dcols1 = w1t.matmul(&d1)?; // (K1 − 1, bc·N)
-                        with_slice::<T, _>(&dcols1, |dc| col2im(dc, bc, &self.g1, dx_c, false))?;
-                    }
-                    Ok((dw1t, dw2t))
-                },
-            )
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        drop(dx_chunks);
+        let parts = pool::map(dx_chunks, |ci, mut dx_c| {
+            let (b0, bc) = (ci * chunk, chunk.min(b - ci * chunk));
+            let bn = bc * n;
+            let x_c = &x[b0 * img..(b0 + bc) * img];
+            let span = b0 * per..(b0 + bc) * per;
+            let (h_c, res_c, dy_c) = (&h[span.clone()], &res[span.clone()], &dy[span]);
+            // Second matmul: y = relu(W2 @ [cols(h); cols(x); 1]).
+            let d2 = to_matrix(dy_c, Some(res_c), c, bc, n);
+            let d2 = Mat::rows(&d2, c, bn, bn);
+            let dw2t = if want_w {
+                let cols2 = self.cols2(h_c, x_c, bc);
+                Some(matmul(Mat::rows(&cols2, k2, bn, bn), d2.t())?) // (K2, C)
+            } else {
+                None
+            };
+            let dc = matmul(w2t, d2)?; // (K2 + Ks, bc·N)
+            let mut dh = vec![T::default(); bc * per];
+            col2im(&dc[..r2 * bn], bc, &self.g2, &mut dh, false);
+            if let Some(dx_c) = dx_c.as_deref_mut() {
+                col2im(&dc[r2 * bn..], bc, &self.gs, dx_c, false);
+            }
+            // First matmul: h = relu(W1 @ [cols(x); 1]).
+            let d1 = to_matrix(&dh, Some(h_c), c, bc, n);
+            let d1 = Mat::rows(&d1, c, bn, bn);
+            let dw1t = if want_w {
+                let cols1 = self.cols1(x_c, bc);
+                Some(matmul(Mat::rows(&cols1, k1, bn, bn), d1.t())?) // (K1, C)
+            } else {
+                None
+            };
+            if let Some(dx_c) = dx_c.as_deref_mut() {
+                let dc = matmul(w1t, d1)?; // (K1 − 1, bc·N)
+                col2im(&dc, bc, &self.g1, dx_c, false);
+            }
+            Ok((dw1t, dw2t))
+        })?;
         let dw = if want_w {
             let (p1, p2): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
-            let d1 = sum_transposed(p1.into_iter().flatten())?;
-            let d2 = sum_transposed(p2.into_iter().flatten())?;
+            let tensors = |parts: Vec<Option<Vec<T>>>, k: usize| {
+                let ts = parts.into_iter().flatten();
+                ts.map(|p| Tensor::from_vec(p, (k, c), &dev))
+                    .collect::<candle_core::Result<Vec<_>>>()
+            };
+            let d1 = sum_transposed(tensors(p1, k1)?.into_iter())?;
+            let d2 = sum_transposed(tensors(p2, k2)?.into_iter())?;
             match (d1, d2) {
                 (Some(d1), Some(d2)) => {
                     Some(Tensor::cat(&[d1.flatten_all()?, d2.flatten_all()?], 0)?)

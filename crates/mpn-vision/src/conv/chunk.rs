@@ -3,10 +3,11 @@
 
 use candle_core::Tensor;
 
+use super::gemm::{matmul_into, Mat};
 use super::Float;
 
 /// Target size in bytes of one chunk's column matrix (the per-core L2 cache is 2 MiB here;
-/// larger chunks also mean fewer matmul calls, each of which has a fixed cost in candle).
+/// larger chunks also mean fewer calls, each of which has a fixed cost).
 pub const CHUNK_BYTES: usize = 2 * 1024 * 1024;
 
 /// Images per chunk of a batch of `batch` images whose largest column matrix has `rows`
@@ -15,31 +16,32 @@ pub const CHUNK_BYTES: usize = 2 * 1024 * 1024;
 pub(super) fn chunk_images(batch: usize, rows: usize, n: usize, elem: usize) -> usize {
     let per_image = rows.saturating_mul(n).saturating_mul(elem).max(1);
     let by_cache = (CHUNK_BYTES / per_image).max(1);
-    let by_threads = batch.div_ceil(2 * rayon::current_num_threads()).max(1);
+    let by_threads = batch.div_ceil(2 * super::pool::threads()).max(1);
     by_cache.min(by_threads)
 }
 
-/// `(C, bc·N)` matmul result `y` → `(bc, C, N)` images in `dst`, through a ReLU if `relu`.
-pub(super) fn to_images<T: Float>(
-    y: &[T],
-    c: usize,
+/// `[relu](W · cols)` of a chunk of `bc` images (`cols` `(K, bc·N)`, `W` `(C, K)`) written
+/// straight into its `(bc, C, N)` images `dst`, one product per image.
+pub(super) fn images_product<T: Float>(
+    w: Mat<'_, T>,
+    cols: &[T],
     bc: usize,
     n: usize,
     relu: bool,
     dst: &mut [T],
-) {
-    let zero = T::default();
-    for (blk, d) in dst.chunks_exact_mut(n).enumerate() {
-        let (bi, co) = (blk / c, blk % c);
-        let src = &y[(co * bc + bi) * n..][..n];
-        if relu {
-            for (d, v) in d.iter_mut().zip(src) {
-                *d = if *v > zero { *v } else { zero };
-            }
-        } else {
-            d.copy_from_slice(src);
+) -> candle_core::Result<()> {
+    let (c, k) = (w.rows_n(), w.cols_n());
+    for (bi, img) in dst.chunks_exact_mut(c * n).take(bc).enumerate() {
+        let x = cols.get(bi * n..).unwrap_or_default();
+        matmul_into(w, Mat::rows(x, k, n, bc * n), img, n)?;
+    }
+    if relu {
+        let zero = T::default();
+        for v in dst.iter_mut() {
+            *v = if *v > zero { *v } else { zero };
         }
     }
+    Ok(())
 }
 
 /// `(bc, C, N)` gradient images `g`, zeroed where `mask` (same layout, e.g. a ReLU's
@@ -103,21 +105,42 @@ mod tests {
     }
 
     #[test]
-    fn layout_changes_are_inverse_and_mask() {
-        // (C, bc·N) → (bc, C, N) → (C, bc·N) without a mask is the identity.
-        let (c, bc, n) = (3, 2, 4);
-        let y: Vec<f64> = (0..c * bc * n).map(|v| v as f64 - 10.0).collect();
-        let mut img = vec![0.0; y.len()];
-        to_images(&y, c, bc, n, false, &mut img);
-        assert_eq!(img[n..2 * n], y[2 * n..3 * n], "image 0, channel 1");
-        assert_eq!(to_matrix(&img, None, c, bc, n), y);
-        let mut relu = vec![0.0; y.len()];
-        to_images(&y, c, bc, n, true, &mut relu);
-        assert!(relu.iter().zip(&img).all(|(r, v)| *r == v.max(0.0)));
+    fn images_product_and_to_matrix_change_layouts() -> candle_core::Result<()> {
+        // W (C, K) · cols (K, bc·N) lands as (bc, C, N) images; to_matrix takes images back
+        // to the (C, bc·N) layout, zeroed where the mask is not positive.
+        let (c, k, bc, n) = (3, 2, 2, 4);
+        let w: Vec<f64> = (0..c * k).map(|v| v as f64 - 2.5).collect();
+        let cols: Vec<f64> = (0..k * bc * n).map(|v| (v as f64 * 0.7).sin()).collect();
+        let y = |co: usize, col: usize| {
+            (0..k)
+                .map(|r| w[co * k + r] * cols[r * bc * n + col])
+                .sum::<f64>()
+        };
+        let mut img = vec![0.0; c * bc * n];
+        images_product(Mat::rows(&w, c, k, k), &cols, bc, n, false, &mut img)?;
+        let mut relu = vec![0.0; c * bc * n];
+        images_product(Mat::rows(&w, c, k, k), &cols, bc, n, true, &mut relu)?;
+        let mut mat = vec![0.0; c * bc * n];
+        for bi in 0..bc {
+            for co in 0..c {
+                for p in 0..n {
+                    let want = y(co, bi * n + p);
+                    let i = (bi * c + co) * n + p;
+                    assert!(
+                        (img[i] - want).abs() < 1e-12,
+                        "image {bi}, channel {co}, pixel {p}"
+                    );
+                    assert_eq!(relu[i], img[i].max(0.0));
+                    mat[co * bc * n + bi * n + p] = img[i];
+                }
+            }
+        }
+        assert_eq!(to_matrix(&img, None, c, bc, n), mat);
         let masked = to_matrix(&img, Some(&relu), c, bc, n);
         assert!(masked
             .iter()
-            .zip(&y)
+            .zip(&mat)
             .all(|(m, v)| *m == if *v > 0.0 { *v } else { 0.0 }));
+        Ok(())
     }
 }

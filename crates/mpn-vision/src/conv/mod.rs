@@ -8,10 +8,9 @@
 //! (`K = Σ C_in,i·k_h,i·k_w,i`; the bias multiplies a row of ones):
 //!
 //! ```text
-//! forward, per chunk of images b ∈ [b0, b0 + bc), chunks in parallel (rayon):
+//! forward, per chunk of images b ∈ [b0, b0 + bc), chunks in parallel:
 //!   cols = [im2col(x_1[chunk]); im2col(x_2[chunk]); 1ᵀ]    (K + 1, bc·N),  N = H_out·W_out
-//!   y    = W @ cols                                        (C_out, bc·N)   candle matmul (gemm)
-//!   out[chunk] = [relu](y) reordered to (bc, C_out, H_out, W_out)
+//!   out[b] = [relu](W @ cols[:, b])                        (C_out, N) per image, in place
 //! backward, per chunk:
 //!   dy'  = [out > 0 ⊙] dy[chunk] as (C_out, bc·N)
 //!   dWᵀ += cols @ dy'ᵀ                                     (K + 1, C_out)  (cols recomputed)
@@ -19,7 +18,9 @@
 //! ```
 //!
 //! Chunks hold about [`CHUNK_BYTES`] of columns, so the column matrix stays in the core's L2
-//! cache, and there are at least two per thread. The columns are recomputed in the backward
+//! cache, and there are at least two per thread. They run on candle's own CPU thread pool
+//! (the one its element-wise ops use), each chunk's products single-threaded through the
+//! `gemm` crate (`gemm`), which gives the same sums bit for bit as candle's matmul. The columns are recomputed in the backward
 //! pass instead of being stored, so the op keeps no large buffers alive; none of the
 //! intermediates enters candle's autograd graph (whose accumulation would add passes over
 //! them). The gradients themselves are not differentiable again (first order only).
@@ -32,9 +33,10 @@
 //! f64 runs the custom ops; other devices and dtypes fall back to candle's `conv2d`.
 //!
 //! Files: `im2col` (geometry and the column kernels), `chunk` (batch chunks and the layout
-//! changes between matmul results and images), `sum` ([`conv2d_sum`] and its one-input
-//! forms), `block` ([`residual_block`]), `cat` ([`cat_channels`]); this one holds the
-//! plumbing they share (element types, CPU slices, the dtype dispatch).
+//! changes between matmul results and images), `gemm` (the products), `pool` (where the
+//! chunks run), `sum` ([`conv2d_sum`] and its one-input forms), `block`
+//! ([`residual_block`]), `cat` ([`cat_channels`]); this one holds the plumbing they share
+//! (element types, CPU slices, the dtype dispatch).
 //!
 //! [`CustomOp2`]: candle_core::CustomOp2
 //! [`CustomOp3`]: candle_core::CustomOp3
@@ -62,7 +64,9 @@ macro_rules! with_float {
 mod block;
 mod cat;
 mod chunk;
+mod gemm;
 mod im2col;
+mod pool;
 mod sum;
 
 pub use block::{residual_block, BlockWeights};
@@ -91,16 +95,6 @@ fn contiguous<'a, T: Float>(
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&s.as_slice::<T>()?[a..b]),
         None => candle_core::bail!("{op}: input must be contiguous"),
-    }
-}
-
-/// Runs `f` on the contiguous CPU data of `t`.
-fn with_slice<T: Float, R>(t: &Tensor, f: impl FnOnce(&[T]) -> R) -> candle_core::Result<R> {
-    let t = t.contiguous()?;
-    let (st, l) = t.storage_and_layout();
-    match &*st {
-        candle_core::Storage::Cpu(cs) => Ok(f(contiguous::<T>(cs, l, "mpn-conv")?)),
-        _ => candle_core::bail!("mpn-conv: CPU tensors only"),
     }
 }
 

@@ -3,11 +3,11 @@
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
-use rayon::prelude::*;
 
-use super::chunk::{chunk_images, sum_transposed, to_images, to_matrix};
+use super::chunk::{chunk_images, images_product, sum_transposed, to_matrix};
+use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
-use super::{contiguous, runs_custom_ops, slices_of, with_slice, Float};
+use super::{contiguous, pool, runs_custom_ops, slices_of, Float};
 
 /// One input of [`conv2d_sum`]: the image `x` `(B, C_in, H, W)` convolved with the kernel `w`
 /// `(C_out, C_in, k_h, k_w)` at `stride` with zero `padding` (both axes; dilation 1, one group).
@@ -65,16 +65,12 @@ impl SumConvOp {
             return Ok(out);
         }
         let chunk = self.chunk(b, std::mem::size_of::<T>());
-        let dev = candle_core::Device::Cpu;
-        let wt = Tensor::from_slice(w, (c_out, kt), &dev)?;
-        out.par_chunks_mut(chunk * c_out * n)
-            .enumerate()
-            .try_for_each(|(ci, out_c)| -> candle_core::Result<()> {
-                let (b0, bc) = (ci * chunk, out_c.len() / (c_out * n));
-                let cols = Tensor::from_vec(self.cols(xs, b0, bc), (kt, bc * n), &dev)?;
-                let y = wt.matmul(&cols)?; // (C_out, bc·N)
-                with_slice::<T, _>(&y, |y| to_images(y, c_out, bc, n, self.relu, out_c))
-            })?;
+        let w = Mat::rows(w, c_out, kt, kt);
+        pool::map(out.chunks_mut(chunk * c_out * n).collect(), |ci, out_c| {
+            let (b0, bc) = (ci * chunk, out_c.len() / (c_out * n));
+            let cols = self.cols(xs, b0, bc);
+            images_product(w, &cols, bc, n, self.relu, out_c)
+        })?;
         Ok(out)
     }
 
@@ -93,15 +89,9 @@ impl SumConvOp {
         let chunk = self.chunk(b, std::mem::size_of::<T>());
         let n_chunks = b.div_ceil(chunk);
         let dev = candle_core::Device::Cpu;
-        // Wᵀ split by input: rows row0 .. row0 + K_i of the (K_total, C_out) matrix.
-        let wt = w.detach().t()?.contiguous()?;
-        let mut wt_parts = Vec::with_capacity(self.geoms.len());
-        let mut row0 = 0;
-        for g in &self.geoms {
-            wt_parts.push(wt.narrow(0, row0, g.rows())?.contiguous()?);
-            row0 += g.rows();
-        }
-        let wt_inputs = wt.narrow(0, 0, row0)?.contiguous()?;
+        // Wᵀ `(K_total, C_out)`; input i's part is rows row0_i .. row0_i + K_i.
+        let wt: Vec<T> = w.detach().t()?.contiguous()?.flatten_all()?.to_vec1()?;
+        let k_inputs = kt - 1;
         let mut dxs: Vec<Vec<T>> = self
             .geoms
             .iter()
@@ -129,48 +119,56 @@ impl SumConvOp {
                 }
             }
         }
-        let parts = per_chunk
-            .par_iter_mut()
-            .enumerate()
-            .map(|(ci, dx_c)| -> candle_core::Result<Option<Tensor>> {
+        let bn_of = |ci: usize| chunk.min(b - ci * chunk) * n;
+        let parts = pool::map(
+            per_chunk,
+            |ci, mut dx_c| -> candle_core::Result<Option<Vec<T>>> {
                 let (b0, bc) = (ci * chunk, chunk.min(b - ci * chunk));
+                let bn = bn_of(ci);
                 // dy' = [masked] dy of the chunk as (C_out, bc·N).
                 let span = b0 * c_out * n..(b0 + bc) * c_out * n;
                 let mask = self.relu.then(|| &res[span.clone()]);
                 let d = to_matrix(&dy[span], mask, c_out, bc, n);
-                let d = Tensor::from_vec(d, (c_out, bc * n), &dev)?;
+                let dm = Mat::rows(&d, c_out, bn, bn);
                 let dwt = if want_w {
-                    let cols = Tensor::from_vec(self.cols(xs, b0, bc), (kt, bc * n), &dev)?;
-                    Some(cols.matmul(&d.t()?)?) // (K_total, C_out)
+                    let cols = self.cols(xs, b0, bc);
+                    Some(matmul(Mat::rows(&cols, kt, bn, bn), dm.t())?) // (K_total, C_out)
                 } else {
                     None
                 };
                 if dx_c.iter().all(Option::is_some) {
                     // Every input wants its gradient: one matmul for all of them.
-                    let dcols = wt_inputs.matmul(&d)?; // (K_1 + K_2, bc·N)
-                    with_slice::<T, _>(&dcols, |dc| {
-                        let mut row0 = 0;
-                        for (g, dx) in self.geoms.iter().zip(dx_c.iter_mut()) {
-                            let rows = &dc[row0 * bc * n..(row0 + g.rows()) * bc * n];
-                            if let Some(dx) = dx {
-                                col2im(rows, bc, g, dx, false);
-                            }
-                            row0 += g.rows();
-                        }
-                    })?;
-                } else {
-                    for ((g, wt_i), dx) in self.geoms.iter().zip(&wt_parts).zip(dx_c.iter_mut()) {
+                    let dc = matmul(Mat::rows(&wt, k_inputs, c_out, c_out), dm)?; // (K_1 + K_2, bc·N)
+                    let mut row0 = 0;
+                    for (g, dx) in self.geoms.iter().zip(dx_c.iter_mut()) {
+                        let rows = &dc[row0 * bn..(row0 + g.rows()) * bn];
                         if let Some(dx) = dx {
-                            let dcols = wt_i.matmul(&d)?; // (K_i, bc·N)
-                            with_slice::<T, _>(&dcols, |dc| col2im(dc, bc, g, dx, false))?;
+                            col2im(rows, bc, g, dx, false);
                         }
+                        row0 += g.rows();
+                    }
+                } else {
+                    let mut row0 = 0;
+                    for (g, dx) in self.geoms.iter().zip(dx_c.iter_mut()) {
+                        if let Some(dx) = dx {
+                            let wt_i = Mat::rows(&wt[row0 * c_out..], g.rows(), c_out, c_out);
+                            let dc = matmul(wt_i, dm)?; // (K_i, bc·N)
+                            col2im(&dc, bc, g, dx, false);
+                        }
+                        row0 += g.rows();
                     }
                 }
                 Ok(dwt)
-            })
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        drop(per_chunk);
-        Ok((dxs, sum_transposed(parts.into_iter().flatten())?))
+            },
+        )?;
+        let parts = parts
+            .into_iter()
+            .flatten()
+            .map(|p| Tensor::from_vec(p, (kt, c_out), &dev));
+        Ok((
+            dxs,
+            sum_transposed(parts.collect::<candle_core::Result<Vec<_>>>()?.into_iter())?,
+        ))
     }
 
     fn cpu_fwd_any(

@@ -1,0 +1,190 @@
+//! Single-threaded matrix products on strided slices, for the ops' per-chunk matmuls.
+//!
+//! Each chunk of a batch already runs on its own rayon thread. candle's `matmul` would wrap
+//! every product in tensors, zero-fill a fresh result and split the product over the thread
+//! pool a second time; here the `gemm` crate (what candle's matmul calls) writes straight
+//! into the caller's buffer, one thread per product. For operands of the same strides the
+//! sums come out bit for bit as from candle's matmul: `gemm` blocks the reduction axis by
+//! its length alone (at these sizes), whatever the threading.
+
+use candle_core::Result;
+
+use super::Float;
+
+/// A read-only strided matrix: element `(i, j)` is `data[i·rs + j·cs]`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Mat<'a, T> {
+    data: &'a [T],
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+impl<'a, T> Mat<'a, T> {
+    /// The `rows × cols` row-major matrix at the start of `data` with row stride `rs`.
+    pub(super) fn rows(data: &'a [T], rows: usize, cols: usize, rs: usize) -> Self {
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs: 1,
+        }
+    }
+
+    /// Rows.
+    pub(super) fn rows_n(&self) -> usize {
+        self.rows
+    }
+
+    /// Columns.
+    pub(super) fn cols_n(&self) -> usize {
+        self.cols
+    }
+
+    /// The transpose of this matrix (no copy).
+    pub(super) fn t(self) -> Self {
+        Self {
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+            ..self
+        }
+    }
+
+    /// Whether every element lies inside `data`.
+    fn in_bounds(&self) -> bool {
+        self.rows == 0
+            || self.cols == 0
+            || (self.rows - 1)
+                .checked_mul(self.rs)
+                .zip((self.cols - 1).checked_mul(self.cs))
+                .and_then(|(a, b)| a.checked_add(b))
+                .is_some_and(|last| last < self.data.len())
+    }
+}
+
+/// `dst = a · b`, `dst` row-major with row stride `dst_rs` (its other elements untouched).
+///
+/// The workspace's one `unsafe` block: `gemm` takes raw pointers and strides.
+#[allow(unsafe_code)]
+pub(super) fn matmul_into<T: Float>(
+    a: Mat<'_, T>,
+    b: Mat<'_, T>,
+    dst: &mut [T],
+    dst_rs: usize,
+) -> Result<()> {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let dst_fits = m == 0 || n == 0 || (m - 1) * dst_rs + n <= dst.len();
+    if b.rows != k || !a.in_bounds() || !b.in_bounds() || !dst_fits || (m > 1 && dst_rs < n) {
+        candle_core::bail!(
+            "mpn-conv gemm: ({m}×{k}) · ({}×{n}) into {} elements at row stride {dst_rs}",
+            b.rows,
+            dst.len()
+        )
+    }
+    if m == 0 || n == 0 {
+        return Ok(());
+    }
+    if k == 0 {
+        for row in dst.chunks_mut(dst_rs.max(n)).take(m) {
+            row[..n].fill(T::zero());
+        }
+        return Ok(());
+    }
+    // SAFETY: the checks above keep every element `gemm` reads inside `a.data` / `b.data`
+    // and every element it writes inside `dst` (rows at `dst_rs ≥ n`, so none overlap).
+    // `read_dst = false` with α = 0, β = 1: `dst = a·b`, the old contents never read.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
+            false,
+            a.data.as_ptr(),
+            a.cs as isize,
+            a.rs as isize,
+            b.data.as_ptr(),
+            b.cs as isize,
+            b.rs as isize,
+            T::zero(),
+            T::one(),
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+    Ok(())
+}
+
+/// `a · b` as a new row-major `(a.rows, b.cols)` vector.
+pub(super) fn matmul<T: Float>(a: Mat<'_, T>, b: Mat<'_, T>) -> Result<Vec<T>> {
+    let mut dst = vec![T::zero(); a.rows * b.cols];
+    matmul_into(a, b, &mut dst, b.cols)?;
+    Ok(dst)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Tensor};
+
+    #[test]
+    fn products_equal_candles_matmul_bit_for_bit() -> Result<()> {
+        // The ops' shapes: (C, K) · (K, bc·N), the transposed forms of the backward pass,
+        // a reduction long enough to be blocked, and a destination with a wider row stride.
+        let dev = Device::Cpu;
+        for &(m, k, n) in &[(16, 37, 2304), (64, 609, 300), (7, 1100, 33), (1, 5, 1)] {
+            let a = Tensor::randn(0f32, 1., (m, k), &dev)?;
+            let b = Tensor::randn(0f32, 1., (k, n), &dev)?;
+            let want = a.matmul(&b)?.flatten_all()?.to_vec1::<f32>()?;
+            let (av, bv) = (a.flatten_all()?.to_vec1()?, b.flatten_all()?.to_vec1()?);
+            let got = matmul(Mat::rows(&av, m, k, k), Mat::rows(&bv, k, n, n))?;
+            assert_eq!(got, want, "{m}×{k}×{n}");
+            // bᵀ stored row-major, used transposed (as the backward pass does): equal to
+            // candle's matmul on the same strided view (`gemm`'s path depends on strides).
+            let bt = b.t()?.contiguous()?;
+            let want_t = a.matmul(&bt.t()?)?.flatten_all()?.to_vec1::<f32>()?;
+            let btv = bt.flatten_all()?.to_vec1::<f32>()?;
+            let got = matmul(Mat::rows(&av, m, k, k), Mat::rows(&btv, n, k, k).t())?;
+            assert_eq!(got, want_t, "{m}×{k}×{n} transposed");
+            let mut wide = vec![-7f32; m * (n + 3)];
+            matmul_into(
+                Mat::rows(&av, m, k, k),
+                Mat::rows(&bv, k, n, n),
+                &mut wide,
+                n + 3,
+            )?;
+            for (i, row) in wide.chunks(n + 3).enumerate() {
+                assert_eq!(&row[..n], &want[i * n..(i + 1) * n]);
+                assert!(row[n..].iter().all(|v| *v == -7.0), "padding written");
+            }
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn mismatched_shapes_are_errors() {
+        let a = [1f64; 6];
+        assert!(matmul(Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 2, 3, 3)).is_err());
+        assert!(matmul(Mat::rows(&a, 2, 3, 4), Mat::rows(&a, 3, 2, 2)).is_err());
+        let mut small = [0f64; 3];
+        assert!(matmul_into(
+            Mat::rows(&a, 2, 3, 3),
+            Mat::rows(&a, 3, 2, 2),
+            &mut small,
+            2
+        )
+        .is_err());
+        assert_eq!(
+            matmul(Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 3, 2, 2)).unwrap(),
+            vec![3.0; 4]
+        );
+    }
+}
