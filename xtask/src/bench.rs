@@ -129,7 +129,9 @@ pub fn run(a: Args) -> Result<()> {
         .with_context(|| format!("cannot read {}", cfg_path.display()))?;
     let mut cfg = RunConfig::from_toml(&text, &cfg_path, &a.set)?;
 
-    // DMP.
+    // DMP: with candle's matmuls threaded as by default, like its GEMMs alone (the limit).
+    let threshold = gemm::get_threading_threshold();
+    gemm::set_threading_threshold(gemm::DEFAULT_THREADING_THRESHOLD);
     let mut dmp = Dmp::new(DmpConfig::new(7, 25, 400, 1.0 / 400.0), &dev, DType::F32)?;
     dmp.set_check_finite(false);
     let y0 = Var::randn(0f32, 1.0, (256, 7), &dev)?;
@@ -163,6 +165,8 @@ pub fn run(a: Args) -> Result<()> {
     let dmp_gemm_ms = dmp_gemm.map(|g| g.0);
     let dmp_gemm_whole_ms = dmp_gemm.map(|g| g.1);
     let dmp_limit_ratio = dmp_gemm_ms.map(|g| dmp_forward_backward_ms / g);
+    // The model's work below runs as `train` and `eval` run it (see `matmuls_on_one_thread`).
+    gemm::set_threading_threshold(threshold);
 
     // Data generation (demonstration + render + sentence) and rendering, paper settings.
     let mut data_cfg = DataPreset::paper().config(0);
@@ -213,9 +217,12 @@ pub fn run(a: Args) -> Result<()> {
     let train_samples_per_s = b as f64 / (step_ms / 1e3);
     let train_step_gflops = 3.0 * model_flops(&cfg, b) / (step_ms / 1e3) / 1e9;
 
-    // Reference matmul.
+    // Reference matmul, on every core (what a matmul reaches on this machine).
     let m = Tensor::randn(0f32, 1.0, (1024, 1024), &dev)?;
-    let mm_ms = median_ms(&dev, a.runs, || Ok(m.matmul(&m).map(|_| ())?))?;
+    gemm::set_threading_threshold(gemm::DEFAULT_THREADING_THRESHOLD);
+    let mm_ms = median_ms(&dev, a.runs, || Ok(m.matmul(&m).map(|_| ())?));
+    gemm::set_threading_threshold(threshold);
+    let mm_ms = mm_ms?;
     let matmul_gflops = 2.0 * 1024f64.powi(3) / (mm_ms / 1e3) / 1e9;
 
     // Evaluation with an untrained paper-preset MPN (MC passes included).

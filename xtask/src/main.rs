@@ -55,6 +55,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    util::matmuls_on_one_thread();
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => match interrupted(&e) {

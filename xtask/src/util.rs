@@ -52,6 +52,15 @@ pub fn set_threads(threads: Option<usize>) -> Result<()> {
     Ok(())
 }
 
+/// Makes candle's CPU matmuls run on one thread each (`gemm`'s threading threshold out of
+/// reach). The model's parallel work then runs on candle's own pool alone (its element-wise
+/// ops and mpn-vision's convolutions) instead of also on rayon's threads, which would share
+/// the cores with candle's spinning pool workers. Results do not change: `gemm`'s sums do
+/// not depend on its threading. Process-wide; `main` calls it once.
+pub fn matmuls_on_one_thread() {
+    gemm::set_threading_threshold(usize::MAX);
+}
+
 /// The value parser of every seed argument: a whole number 0…2^64−1. Declare the argument
 /// with `allow_negative_numbers = true` too, so `--seed -1` reaches this parser instead of
 /// being read as an unknown flag.
