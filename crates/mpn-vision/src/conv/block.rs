@@ -56,8 +56,8 @@ impl BlockOp {
     fn fwd<T: Float>(&self, x: &[T], b: usize, w: &[T]) -> candle_core::Result<Vec<T>> {
         let (c, n, k1, k2) = (self.c, self.n(), self.k1(), self.k2());
         let img = self.g1.image_len();
-        let mut out = vec![T::default(); b * c * n];
-        let mut h = vec![T::default(); b * c * n];
+        let mut out = pool::zeroed::<T>(b * c * n);
+        let mut h = pool::zeroed::<T>(b * c * n);
         let dev = candle_core::Device::Cpu;
         if !out.is_empty() {
             let chunk = self.chunk(b, std::mem::size_of::<T>());
@@ -112,7 +112,7 @@ impl BlockOp {
         let w2t: Vec<T> =
             (w2.narrow(1, 0, r2 + rs)?.t()?.contiguous()?.flatten_all()?).to_vec1()?;
         let (w1t, w2t) = (Mat::rows(&w1t, r1, c, c), Mat::rows(&w2t, r2 + rs, c, c));
-        let mut dx = vec![T::default(); if want_x { b * img } else { 0 }];
+        let mut dx = pool::zeroed::<T>(if want_x { b * img } else { 0 });
         let dx_chunks: Vec<Option<&mut [T]>> = if want_x {
             dx.chunks_mut(chunk * img).map(Some).collect()
         } else {

@@ -68,7 +68,8 @@ impl<'a, T> Mat<'a, T> {
 
 /// `dst = a · b`, `dst` row-major with row stride `dst_rs` (its other elements untouched).
 ///
-/// The workspace's one `unsafe` block: `gemm` takes raw pointers and strides.
+/// One of the workspace's two `unsafe` blocks (see `pool::zeroed` for the other): `gemm`
+/// takes raw pointers and strides.
 #[allow(unsafe_code)]
 pub(super) fn matmul_into<T: Float>(
     a: Mat<'_, T>,

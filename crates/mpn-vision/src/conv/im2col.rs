@@ -144,6 +144,28 @@ fn push_im2col_block<T: Float>(
         return;
     };
     let len = span.cols.len();
+    if s == 1 && ow_n == w && !span.rows.is_empty() {
+        // Output and input rows have the same pitch: the valid values of the whole row lie
+        // in one stretch of the plane, copied at once (one call instead of one per output
+        // row, which dominates for narrow images); the few copied values that belong to
+        // the padding (the first/last columns of the middle rows) are then zeroed.
+        let start = span.rows.start * w + span.cols.start;
+        let end = (span.rows.end - 1) * w + span.cols.end;
+        let src = (span.rows.start + span.i - p) * w + span.iw0;
+        let b0 = dst.len();
+        pad(dst, start);
+        dst.extend_from_slice(&plane[src..src + (end - start)]);
+        let block = &mut dst[b0..];
+        for oh in span.rows.clone() {
+            let row = oh * w;
+            let edges = (row..row + span.cols.start).chain(row + span.cols.end..row + w);
+            for q in edges.filter(|q| (start..end).contains(q)) {
+                block[q] = zero;
+            }
+        }
+        pad(dst, oh_n * ow_n - end);
+        return;
+    }
     pad(dst, span.rows.start * ow_n);
     for oh in span.rows.clone() {
         let src = &plane[(oh * s + span.i - p) * w + span.iw0..];

@@ -3,7 +3,13 @@
 //! spin for a while after each of its ops, and rayon's threads would have to share the
 //! cores with that spinning).
 
+use std::mem::MaybeUninit;
 use std::sync::Mutex;
+
+use super::Float;
+
+/// Below this many elements a buffer is zeroed on the calling thread.
+const PARALLEL_ZEROING: usize = 1 << 16;
 
 /// Threads that run the chunks: candle's pool workers and the calling thread.
 pub(super) fn threads() -> usize {
@@ -48,6 +54,31 @@ where
         .collect()
 }
 
+/// A zeroed vector of `len` elements, zeroed in pieces over [`threads`] threads: the ops'
+/// large output and gradient buffers are otherwise zeroed, and their fresh pages faulted
+/// in, by the calling thread alone while the others wait.
+#[allow(unsafe_code)]
+pub(super) fn zeroed<T: Float>(len: usize) -> Vec<T> {
+    if len < PARALLEL_ZEROING || threads() == 1 {
+        return vec![T::zero(); len];
+    }
+    let mut v: Vec<T> = Vec::with_capacity(len);
+    let piece = len.div_ceil(4 * threads());
+    let pieces: Vec<&mut [MaybeUninit<T>]> =
+        v.spare_capacity_mut()[..len].chunks_mut(piece).collect();
+    let filled = map(pieces, |_, p| {
+        p.fill(MaybeUninit::new(T::zero()));
+        Ok(())
+    });
+    if filled.is_err() {
+        return vec![T::zero(); len];
+    }
+    // SAFETY: `map` returned Ok, so every piece ran and wrote all of its elements: the
+    // first `len` elements of the capacity are initialized.
+    unsafe { v.set_len(len) };
+    v
+}
+
 /// One item of [`map`]: waiting, being worked on, or its result.
 enum Slot<I, R> {
     Todo(I),
@@ -70,5 +101,21 @@ mod tests {
             Ok(x)
         });
         assert!(r.unwrap_err().to_string().contains("item 7"));
+    }
+
+    #[test]
+    fn zeroed_buffers_are_zero_at_every_size() {
+        for len in [
+            0,
+            1,
+            1000,
+            PARALLEL_ZEROING - 1,
+            PARALLEL_ZEROING,
+            3 * PARALLEL_ZEROING + 7,
+        ] {
+            let v: Vec<f32> = zeroed(len);
+            assert_eq!(v.len(), len);
+            assert!(v.iter().all(|x| x.to_bits() == 0), "len {len}");
+        }
     }
 }

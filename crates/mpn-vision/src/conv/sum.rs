@@ -60,7 +60,7 @@ impl SumConvOp {
 
     fn fwd<T: Float>(&self, xs: &[&[T]], b: usize, w: &[T]) -> candle_core::Result<Vec<T>> {
         let (c_out, n, kt) = (self.c_out, self.n(), self.k_total());
-        let mut out = vec![T::default(); b * c_out * n];
+        let mut out = pool::zeroed::<T>(b * c_out * n);
         if out.is_empty() {
             return Ok(out);
         }
@@ -96,7 +96,7 @@ impl SumConvOp {
             .geoms
             .iter()
             .zip(want_x)
-            .map(|(g, &want)| vec![T::default(); if want { b * g.image_len() } else { 0 }])
+            .map(|(g, &want)| pool::zeroed::<T>(if want { b * g.image_len() } else { 0 }))
             .collect();
         let (res, dy) = (res.detach().contiguous()?, dy.detach().contiguous()?);
         let xs: Vec<Tensor> = xs
