@@ -4,7 +4,7 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor, WithDType};
 
-use super::chunk::{chunk_images, images_product, sum_transposed, to_matrix};
+use super::chunk::{chunk_images, images_product, sum_transposed, to_matrix, Pass};
 use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
@@ -41,8 +41,8 @@ impl BlockOp {
     }
 
     /// Images per chunk, sized by the larger of the two column matrices.
-    fn chunk(&self, b: usize, elem: usize) -> usize {
-        chunk_images(b, self.k1().max(self.k2()), self.n(), elem)
+    fn chunk(&self, b: usize, elem: usize, pass: Pass) -> usize {
+        chunk_images(b, self.k1().max(self.k2()), self.n(), elem, pass)
     }
 
     fn cols1<T: Float>(&self, x: &[T], bc: usize) -> Vec<T> {
@@ -60,7 +60,7 @@ impl BlockOp {
         let mut h = pool::zeroed::<T>(b * c * n);
         let dev = candle_core::Device::Cpu;
         if !out.is_empty() {
-            let chunk = self.chunk(b, std::mem::size_of::<T>());
+            let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Forward);
             let w1 = Mat::rows(&w[..c * k1], c, k1, k1);
             let w2 = Mat::rows(&w[c * k1..], c, k2, k2);
             let chunks = out
@@ -96,7 +96,7 @@ impl BlockOp {
         let (r1, r2, rs) = (self.g1.rows(), self.g2.rows(), self.gs.rows());
         let img = self.g1.image_len();
         let b = x.dim(0)?;
-        let chunk = self.chunk(b, std::mem::size_of::<T>());
+        let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Backward);
         let n_chunks = b.div_ceil(chunk);
         let dev = candle_core::Device::Cpu;
         // Transposed weights without the bias column, for the input gradients.

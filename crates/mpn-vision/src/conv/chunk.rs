@@ -6,16 +6,37 @@ use candle_core::Tensor;
 use super::gemm::{matmul_into, Mat};
 use super::Float;
 
-/// Target size in bytes of one chunk's column matrix (the per-core L2 cache is 2 MiB here;
-/// larger chunks also mean fewer calls, each of which has a fixed cost).
+/// Target size in bytes of one chunk's column matrix in the backward pass. Fixed, not read
+/// off the machine: a chunk's weight gradient is one product over its columns, so the chunk
+/// size is part of the training arithmetic, which should not depend on a cache size.
 pub const CHUNK_BYTES: usize = 2 * 1024 * 1024;
 
+/// Which pass a chunk size is for (see [`chunk_images`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Pass {
+    Forward,
+    Backward,
+}
+
+/// Target size in bytes of one chunk's column matrix: in the forward pass the core's L2
+/// cache as `gemm` detects it (the columns are written and then read straight back by the
+/// products, whose sums do not depend on the chunking), in the backward pass
+/// [`CHUNK_BYTES`].
+fn target_bytes(pass: Pass) -> usize {
+    match pass {
+        Pass::Forward => gemm_common::cache::CACHE_INFO[1]
+            .cache_bytes
+            .clamp(64 * 1024, CHUNK_BYTES),
+        Pass::Backward => CHUNK_BYTES,
+    }
+}
+
 /// Images per chunk of a batch of `batch` images whose largest column matrix has `rows`
-/// rows of `n` pixels per image, `elem` bytes each: about [`CHUNK_BYTES`] of columns, and
+/// rows of `n` pixels per image, `elem` bytes each: about [`target_bytes`] of columns, and
 /// at least two chunks per thread.
-pub(super) fn chunk_images(batch: usize, rows: usize, n: usize, elem: usize) -> usize {
+pub(super) fn chunk_images(batch: usize, rows: usize, n: usize, elem: usize, pass: Pass) -> usize {
     let per_image = rows.saturating_mul(n).saturating_mul(elem).max(1);
-    let by_cache = (CHUNK_BYTES / per_image).max(1);
+    let by_cache = (target_bytes(pass) / per_image).max(1);
     let by_threads = batch.div_ceil(2 * super::pool::threads()).max(1);
     by_cache.min(by_threads)
 }
@@ -96,12 +117,15 @@ mod tests {
     #[test]
     fn chunks_cover_the_batch() {
         // A 3×3 convolution of 16 channels on 32×32 images: K = 16·9 + 1 rows.
-        for b in [1, 2, 3, 7, 32, 33] {
-            let c = chunk_images(b, 16 * 9 + 1, 32 * 32, 4);
+        for (b, pass) in [1, 2, 3, 7, 32, 33]
+            .into_iter()
+            .zip([Pass::Forward, Pass::Backward].into_iter().cycle())
+        {
+            let c = chunk_images(b, 16 * 9 + 1, 32 * 32, 4, pass);
             assert!(c >= 1 && c <= b, "b={b} chunk={c}");
         }
         // Absurd sizes give one image per chunk instead of overflowing.
-        assert_eq!(chunk_images(5, usize::MAX, 2, 8), 1);
+        assert_eq!(chunk_images(5, usize::MAX, 2, 8, Pass::Forward), 1);
     }
 
     #[test]

@@ -4,7 +4,7 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
 
-use super::chunk::{chunk_images, images_product, sum_transposed, to_matrix};
+use super::chunk::{chunk_images, images_product, sum_transposed, to_matrix, Pass};
 use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::{contiguous, pool, runs_custom_ops, slices_of, Float};
@@ -44,8 +44,8 @@ impl SumConvOp {
     }
 
     /// Images per chunk (see [`chunk_images`]).
-    fn chunk(&self, b: usize, elem: usize) -> usize {
-        chunk_images(b, self.k_total(), self.n(), elem)
+    fn chunk(&self, b: usize, elem: usize, pass: Pass) -> usize {
+        chunk_images(b, self.k_total(), self.n(), elem, pass)
     }
 
     /// The stacked column matrix `(K_total, bc·N)` of images `b0 .. b0 + bc` of every input.
@@ -64,7 +64,7 @@ impl SumConvOp {
         if out.is_empty() {
             return Ok(out);
         }
-        let chunk = self.chunk(b, std::mem::size_of::<T>());
+        let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Forward);
         let w = Mat::rows(w, c_out, kt, kt);
         pool::map(out.chunks_mut(chunk * c_out * n).collect(), |ci, out_c| {
             let (b0, bc) = (ci * chunk, out_c.len() / (c_out * n));
@@ -86,7 +86,7 @@ impl SumConvOp {
     ) -> candle_core::Result<(Vec<Vec<T>>, Option<Tensor>)> {
         let (c_out, n, kt) = (self.c_out, self.n(), self.k_total());
         let b = res.dim(0)?;
-        let chunk = self.chunk(b, std::mem::size_of::<T>());
+        let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Backward);
         let n_chunks = b.div_ceil(chunk);
         let dev = candle_core::Device::Cpu;
         // Wᵀ `(K_total, C_out)`; input i's part is rows row0_i .. row0_i + K_i.
