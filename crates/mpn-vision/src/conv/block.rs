@@ -4,7 +4,9 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor, WithDType};
 
-use super::chunk::{chunk_images, images_product, sum_transposed, to_matrix, Pass};
+use super::chunk::{
+    chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
+};
 use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
@@ -98,7 +100,6 @@ impl BlockOp {
         let b = x.dim(0)?;
         let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Backward);
         let n_chunks = b.div_ceil(chunk);
-        let dev = candle_core::Device::Cpu;
         // Transposed weights without the bias column, for the input gradients.
         let w = w.detach();
         let w1 = w.narrow(0, 0, c * k1)?.reshape((c, k1))?;
@@ -135,12 +136,7 @@ impl BlockOp {
             // Second matmul: y = relu(W2 @ [cols(h); cols(x); 1]).
             let d2 = to_matrix(dy_c, Some(res_c), c, bc, n);
             let d2 = Mat::rows(&d2, c, bn, bn);
-            let dw2t = if want_w {
-                let cols2 = self.cols2(h_c, x_c, bc);
-                Some(matmul(Mat::rows(&cols2, k2, bn, bn), d2.t())?) // (K2, C)
-            } else {
-                None
-            };
+            let dw2t = weight_grad_part(want_w, k2, d2, || self.cols2(h_c, x_c, bc))?;
             let dc = matmul(w2t, d2)?; // (K2 + Ks, bc·N)
             let mut dh = vec![T::default(); bc * per];
             col2im(&dc[..r2 * bn], bc, &self.g2, &mut dh, false);
@@ -150,12 +146,7 @@ impl BlockOp {
             // First matmul: h = relu(W1 @ [cols(x); 1]).
             let d1 = to_matrix(&dh, Some(h_c), c, bc, n);
             let d1 = Mat::rows(&d1, c, bn, bn);
-            let dw1t = if want_w {
-                let cols1 = self.cols1(x_c, bc);
-                Some(matmul(Mat::rows(&cols1, k1, bn, bn), d1.t())?) // (K1, C)
-            } else {
-                None
-            };
+            let dw1t = weight_grad_part(want_w, k1, d1, || self.cols1(x_c, bc))?;
             if let Some(dx_c) = dx_c.as_deref_mut() {
                 let dc = matmul(w1t, d1)?; // (K1 − 1, bc·N)
                 col2im(&dc, bc, &self.g1, dx_c, false);
@@ -164,13 +155,8 @@ impl BlockOp {
         })?;
         let dw = if want_w {
             let (p1, p2): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
-            let tensors = |parts: Vec<Option<Vec<T>>>, k: usize| {
-                let ts = parts.into_iter().flatten();
-                ts.map(|p| Tensor::from_vec(p, (k, c), &dev))
-                    .collect::<candle_core::Result<Vec<_>>>()
-            };
-            let d1 = sum_transposed(tensors(p1, k1)?.into_iter())?;
-            let d2 = sum_transposed(tensors(p2, k2)?.into_iter())?;
+            let d1 = sum_transposed(p1, (k1, c))?;
+            let d2 = sum_transposed(p2, (k2, c))?;
             match (d1, d2) {
                 (Some(d1), Some(d2)) => {
                     Some(Tensor::cat(&[d1.flatten_all()?, d2.flatten_all()?], 0)?)

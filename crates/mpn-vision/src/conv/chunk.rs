@@ -3,7 +3,7 @@
 
 use candle_core::Tensor;
 
-use super::gemm::{matmul_into, Mat};
+use super::gemm::{matmul, matmul_into, Mat};
 use super::Float;
 
 /// Target size in bytes of one chunk's column matrix in the backward pass. Fixed, not read
@@ -95,13 +95,31 @@ pub(super) fn to_matrix<T: Float>(
     d
 }
 
-/// Sums per-chunk `(K, C)` weight-gradient parts in chunk order and returns the transposed
-/// `(C, K)` sum (`None` for no parts).
-pub(super) fn sum_transposed(
-    parts: impl Iterator<Item = Tensor>,
+/// One chunk's weight-gradient part `cols · dᵀ` `(K, C)`, with `cols()` its `(K, bc·N)`
+/// stacked columns and `d` its `(C, bc·N)` output gradient; `None` unless `want`.
+pub(super) fn weight_grad_part<T: Float>(
+    want: bool,
+    k: usize,
+    d: Mat<'_, T>,
+    cols: impl FnOnce() -> Vec<T>,
+) -> candle_core::Result<Option<Vec<T>>> {
+    if !want {
+        return Ok(None);
+    }
+    let bn = d.cols_n();
+    Ok(Some(matmul(Mat::rows(&cols(), k, bn, bn), d.t())?))
+}
+
+/// Sums the chunks' `(K, C)` weight-gradient parts (those present) in chunk order and
+/// returns the transposed `(C, K)` sum (`None` for no parts).
+pub(super) fn sum_transposed<T: Float>(
+    parts: Vec<Option<Vec<T>>>,
+    (k, c): (usize, usize),
 ) -> candle_core::Result<Option<Tensor>> {
+    let dev = candle_core::Device::Cpu;
     let mut acc: Option<Tensor> = None;
-    for p in parts {
+    for p in parts.into_iter().flatten() {
+        let p = Tensor::from_vec(p, (k, c), &dev)?;
         acc = Some(match acc {
             None => p,
             Some(a) => (a + p)?,

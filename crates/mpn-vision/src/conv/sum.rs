@@ -4,7 +4,9 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
 
-use super::chunk::{chunk_images, images_product, sum_transposed, to_matrix, Pass};
+use super::chunk::{
+    chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
+};
 use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::{contiguous, pool, runs_custom_ops, slices_of, Float};
@@ -88,7 +90,6 @@ impl SumConvOp {
         let b = res.dim(0)?;
         let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Backward);
         let n_chunks = b.div_ceil(chunk);
-        let dev = candle_core::Device::Cpu;
         // Wᵀ `(K_total, C_out)`; input i's part is rows row0_i .. row0_i + K_i.
         let wt: Vec<T> = w.detach().t()?.contiguous()?.flatten_all()?.to_vec1()?;
         let k_inputs = kt - 1;
@@ -119,23 +120,17 @@ impl SumConvOp {
                 }
             }
         }
-        let bn_of = |ci: usize| chunk.min(b - ci * chunk) * n;
         let parts = pool::map(
             per_chunk,
             |ci, mut dx_c| -> candle_core::Result<Option<Vec<T>>> {
                 let (b0, bc) = (ci * chunk, chunk.min(b - ci * chunk));
-                let bn = bn_of(ci);
+                let bn = bc * n;
                 // dy' = [masked] dy of the chunk as (C_out, bc·N).
                 let span = b0 * c_out * n..(b0 + bc) * c_out * n;
                 let mask = self.relu.then(|| &res[span.clone()]);
                 let d = to_matrix(&dy[span], mask, c_out, bc, n);
                 let dm = Mat::rows(&d, c_out, bn, bn);
-                let dwt = if want_w {
-                    let cols = self.cols(xs, b0, bc);
-                    Some(matmul(Mat::rows(&cols, kt, bn, bn), dm.t())?) // (K_total, C_out)
-                } else {
-                    None
-                };
+                let dwt = weight_grad_part(want_w, kt, dm, || self.cols(xs, b0, bc))?;
                 if dx_c.iter().all(Option::is_some) {
                     // Every input wants its gradient: one matmul for all of them.
                     let dc = matmul(Mat::rows(&wt, k_inputs, c_out, c_out), dm)?; // (K_1 + K_2, bc·N)
@@ -161,14 +156,7 @@ impl SumConvOp {
                 Ok(dwt)
             },
         )?;
-        let parts = parts
-            .into_iter()
-            .flatten()
-            .map(|p| Tensor::from_vec(p, (kt, c_out), &dev));
-        Ok((
-            dxs,
-            sum_transposed(parts.collect::<candle_core::Result<Vec<_>>>()?.into_iter())?,
-        ))
+        Ok((dxs, sum_transposed(parts, (kt, c_out))?))
     }
 
     fn cpu_fwd_any(
