@@ -16,8 +16,9 @@ pub(super) fn threads() -> usize {
     candle_core::utils::barrier_pool().n_workers() + 1
 }
 
-/// `f(i, item)` for every item, spread over [`threads`] threads, the results in item order;
-/// the first error wins (the other items still run).
+/// `f(i, item)` for every item, spread over [`threads`] threads, the results in item order,
+/// or the error of the first item (in item order) that failed. `f` must not call `map`
+/// itself: candle's pool serves one caller at a time.
 pub(super) fn map<I, R, F>(items: Vec<I>, f: F) -> candle_core::Result<Vec<R>>
 where
     I: Send,
