@@ -10,7 +10,7 @@ use super::chunk::{
 use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
-use super::{contiguous, pool, runs_custom_ops, slices_of, Float};
+use super::{contiguous, pool, runs_custom_ops, slices_of, transposed_vec, Float};
 
 /// The whole residual block as one custom op on `(x, [W1 | b1] ⧺ [W2 | Ws | b2 + bs])`; see
 /// [`residual_block`].
@@ -104,14 +104,8 @@ impl BlockOp {
         let w = w.detach();
         let w1 = w.narrow(0, 0, c * k1)?.reshape((c, k1))?;
         let w2 = w.narrow(0, c * k1, c * k2)?.reshape((c, k2))?;
-        let w1t: Vec<T> = w1
-            .narrow(1, 0, r1)?
-            .t()?
-            .contiguous()?
-            .flatten_all()?
-            .to_vec1()?;
-        let w2t: Vec<T> =
-            (w2.narrow(1, 0, r2 + rs)?.t()?.contiguous()?.flatten_all()?).to_vec1()?;
+        let w1t: Vec<T> = transposed_vec(&w1.narrow(1, 0, r1)?)?;
+        let w2t: Vec<T> = transposed_vec(&w2.narrow(1, 0, r2 + rs)?)?;
         let (w1t, w2t) = (Mat::rows(&w1t, r1, c, c), Mat::rows(&w2t, r2 + rs, c, c));
         let mut dx = pool::zeroed::<T>(if want_x { b * img } else { 0 });
         let dx_chunks: Vec<Option<&mut [T]>> = if want_x {

@@ -1,6 +1,6 @@
 //! Single-threaded matrix products on strided slices, for the ops' per-chunk matmuls.
 //!
-//! Each chunk of a batch already runs on its own rayon thread. candle's `matmul` would wrap
+//! Each chunk of a batch already runs on a thread of its own (see `pool`). candle's `matmul` would wrap
 //! every product in tensors, zero-fill a fresh result and split the product over the thread
 //! pool a second time; here the `gemm` crate (what candle's matmul calls) writes straight
 //! into the caller's buffer, one thread per product. For operands of the same strides the
@@ -78,7 +78,12 @@ pub(super) fn matmul_into<T: Float>(
     dst_rs: usize,
 ) -> Result<()> {
     let (m, k, n) = (a.rows, a.cols, b.cols);
-    let dst_fits = m == 0 || n == 0 || (m - 1) * dst_rs + n <= dst.len();
+    let dst_fits = m == 0
+        || n == 0
+        || (m - 1)
+            .checked_mul(dst_rs)
+            .and_then(|last_row| last_row.checked_add(n))
+            .is_some_and(|end| end <= dst.len());
     if b.rows != k || !a.in_bounds() || !b.in_bounds() || !dst_fits || (m > 1 && dst_rs < n) {
         candle_core::bail!(
             "mpn-conv gemm: ({m}×{k}) · ({}×{n}) into {} elements at row stride {dst_rs}",
@@ -183,6 +188,10 @@ mod tests {
             2
         )
         .is_err());
+        // A row stride whose end overflows is an error, not a wrapped-around bound.
+        let mut big = [0f64; 4];
+        let (a2, b2) = (Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 3, 2, 2));
+        assert!(matmul_into(a2, b2, &mut big, usize::MAX).is_err());
         assert_eq!(
             matmul(Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 3, 2, 2)).unwrap(),
             vec![3.0; 4]

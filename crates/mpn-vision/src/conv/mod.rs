@@ -20,8 +20,9 @@
 //! Chunks hold about [`CHUNK_BYTES`] of columns, so the column matrix stays in the core's L2
 //! cache, and there are at least two per thread. They run on candle's own CPU thread pool
 //! (the one its element-wise ops use), each chunk's products single-threaded through the
-//! `gemm` crate (`gemm`), which gives the same sums bit for bit as candle's matmul. The columns are recomputed in the backward
-//! pass instead of being stored, so the op keeps no large buffers alive; none of the
+//! `gemm` crate, which gives the same sums bit for bit as candle's matmul. The columns are
+//! recomputed in the backward pass instead of being stored, so the op keeps no large
+//! buffers alive; none of the
 //! intermediates enters candle's autograd graph (whose accumulation would add passes over
 //! them). The gradients themselves are not differentiable again (first order only).
 //!
@@ -96,6 +97,11 @@ fn contiguous<'a, T: Float>(
         Some((a, b)) => Ok(&s.as_slice::<T>()?[a..b]),
         None => candle_core::bail!("{op}: input must be contiguous"),
     }
+}
+
+/// The transpose of the matrix `t` as a row-major vector (the backward passes' `Wᵀ`).
+fn transposed_vec<T: Float>(t: &Tensor) -> candle_core::Result<Vec<T>> {
+    t.detach().t()?.contiguous()?.flatten_all()?.to_vec1()
 }
 
 /// Borrows the contiguous CPU slices of several tensors at once.

@@ -9,7 +9,7 @@ use super::chunk::{
 };
 use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
-use super::{contiguous, pool, runs_custom_ops, slices_of, Float};
+use super::{contiguous, pool, runs_custom_ops, slices_of, transposed_vec, Float};
 
 /// One input of [`conv2d_sum`]: the image `x` `(B, C_in, H, W)` convolved with the kernel `w`
 /// `(C_out, C_in, k_h, k_w)` at `stride` with zero `padding` (both axes; dilation 1, one group).
@@ -91,7 +91,7 @@ impl SumConvOp {
         let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Backward);
         let n_chunks = b.div_ceil(chunk);
         // Wᵀ `(K_total, C_out)`; input i's part is rows row0_i .. row0_i + K_i.
-        let wt: Vec<T> = w.detach().t()?.contiguous()?.flatten_all()?.to_vec1()?;
+        let wt: Vec<T> = transposed_vec(w)?;
         let k_inputs = kt - 1;
         let mut dxs: Vec<Vec<T>> = self
             .geoms
