@@ -1,7 +1,7 @@
 //! The sentence-conditioned residual image encoder.
 
 use crate::conv::{
-    cat_channels, conv2d_fused, residual_block, BlockWeights, ConvInput, ConvOptions,
+    cat_channels, conv2d_fused, residual_block_film, BlockWeights, ConvInput, ConvOptions,
 };
 use crate::{Error, Result};
 use candle_core::{Module, Tensor};
@@ -335,8 +335,9 @@ impl ResidualBlock {
         })
     }
 
-    /// `x`: `(B, C_in, h, w)` → `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`, as one fused op.
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+    /// `x`: `(B, C_in, h, w)` → `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`, then FiLM by the `(B, 2C_out)`
+    /// rows `[γ | β]` of `film` if given, as one fused op.
+    fn forward(&self, x: &Tensor, film: Option<&Tensor>) -> Result<Tensor> {
         let wt = BlockWeights {
             w1: self.conv1.weight(),
             b1: self.conv1.bias(),
@@ -345,7 +346,7 @@ impl ResidualBlock {
             ws: self.shortcut.weight(),
             bs: self.shortcut.bias(),
         };
-        Ok(residual_block(x, wt)?)
+        Ok(residual_block_film(x, wt, film)?)
     }
 }
 
@@ -440,14 +441,9 @@ impl ResidualEncoder {
             None => image.clone(),
         };
         for (i, block) in self.blocks.iter().enumerate() {
-            x = block.forward(&x)?;
-            if let Some(f) = self.film.get(i) {
-                let c = x.dim(1)?;
-                let gb = f.forward(sentence)?; // (B, 2C)
-                let gamma = (gb.narrow(1, 0, c)? + 1.0)?.reshape((b, c, 1, 1))?;
-                let beta = gb.narrow(1, c, c)?.reshape((b, c, 1, 1))?;
-                x = x.broadcast_mul(&gamma)?.broadcast_add(&beta)?;
-            }
+            // FiLM rows [γ | β] (B, 2C), applied inside the block's op.
+            let film = self.film.get(i).map(|f| f.forward(sentence)).transpose()?;
+            x = block.forward(&x, film.as_ref())?;
         }
         // x: (B, C_last, h', w')
         let feats = match c.pooling {

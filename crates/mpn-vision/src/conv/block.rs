@@ -1,8 +1,9 @@
 //! [`residual_block`]: a whole residual block (conv1 + ReLU, then conv2 + 1×1 shortcut +
-//! biases + ReLU) as one custom op that keeps `h` for its backward pass.
+//! biases + ReLU, then optionally FiLM) as one custom op that keeps `h` for its backward
+//! pass.
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor, WithDType};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
 
 use super::chunk::{
     chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
@@ -12,8 +13,12 @@ use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
 use super::{contiguous, pool, runs_custom_ops, slices_of, transposed_vec, Float};
 
-/// The whole residual block as one custom op on `(x, [W1 | b1] ⧺ [W2 | Ws | b2 + bs])`; see
-/// [`residual_block`].
+/// What a block's forward pass keeps for its backward pass: `h = relu(conv1(x) + b1)` and,
+/// under FiLM, the block's output before FiLM (the op's own output otherwise).
+type Kept = (Tensor, Option<Tensor>);
+
+/// The whole residual block as one custom op on `(x, [W1 | b1] ⧺ [W2 | Ws | b2 + bs])`, or
+/// with FiLM on `(x, weights, film)`; see [`residual_block_film`].
 #[derive(Debug)]
 struct BlockOp {
     /// conv1 on `x`: 3×3, stride 2, padding 1.
@@ -23,8 +28,11 @@ struct BlockOp {
     /// shortcut on `x`: 1×1, stride 2, no padding.
     gs: Im2ColGeometry,
     c: usize,
-    /// `h = relu(conv1(x) + b1)` of the forward pass, `(B, C, H', W')`, for the backward pass.
-    h: std::sync::Mutex<Option<Tensor>>,
+    /// Whether a gradient will be asked for (any input tracks one): only then does a FiLM
+    /// block keep its output before FiLM.
+    keep: bool,
+    /// What the forward pass kept for the backward pass (`(B, C, H', W')` each).
+    kept: std::sync::Mutex<Option<Kept>>,
 }
 
 impl BlockOp {
@@ -55,45 +63,85 @@ impl BlockOp {
         stacked_cols(&[(h, &self.g2), (x, &self.gs)], bc)
     }
 
-    fn fwd<T: Float>(&self, x: &[T], b: usize, w: &[T]) -> candle_core::Result<Vec<T>> {
+    /// The output; `film` is the `(B, 2C)` FiLM input when the op has one.
+    fn fwd<T: Float>(
+        &self,
+        x: &[T],
+        b: usize,
+        w: &[T],
+        film: Option<&[T]>,
+    ) -> candle_core::Result<Vec<T>> {
         let (c, n, k1, k2) = (self.c, self.n(), self.k1(), self.k2());
         let img = self.g1.image_len();
-        let mut out = pool::zeroed::<T>(b * c * n);
-        let mut h = pool::zeroed::<T>(b * c * n);
+        let per = c * n;
+        let mut out = pool::zeroed::<T>(b * per);
+        let mut h = pool::zeroed::<T>(b * per);
+        let mut pre = pool::zeroed::<T>(if film.is_some() && self.keep {
+            b * per
+        } else {
+            0
+        });
         let dev = candle_core::Device::Cpu;
         if !out.is_empty() {
             let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Forward);
             let w1 = Mat::rows(&w[..c * k1], c, k1, k1);
             let w2 = Mat::rows(&w[c * k1..], c, k2, k2);
+            let pre_chunks = optional_chunks(&mut pre, chunk * per, b.div_ceil(chunk));
             let chunks = out
-                .chunks_mut(chunk * c * n)
-                .zip(h.chunks_mut(chunk * c * n));
-            pool::map(chunks.collect(), |ci, (out_c, h_c)| {
-                let (b0, bc) = (ci * chunk, out_c.len() / (c * n));
+                .chunks_mut(chunk * per)
+                .zip(h.chunks_mut(chunk * per))
+                .zip(pre_chunks);
+            pool::map(chunks.collect(), |ci, ((out_c, h_c), pre_c)| {
+                let (b0, bc) = (ci * chunk, out_c.len() / per);
                 let x_c = &x[b0 * img..(b0 + bc) * img];
                 images_product(w1, &self.cols1(x_c, bc), bc, n, true, h_c)?;
-                images_product(w2, &self.cols2(h_c, x_c, bc), bc, n, true, out_c)
+                let cols2 = self.cols2(h_c, x_c, bc);
+                match (film, pre_c) {
+                    (Some(f), Some(pre_c)) => {
+                        images_product(w2, &cols2, bc, n, true, pre_c)?;
+                        out_c.copy_from_slice(pre_c);
+                        film_in_place(out_c, &f[b0 * 2 * c..(b0 + bc) * 2 * c], c, n);
+                    }
+                    (Some(f), None) => {
+                        images_product(w2, &cols2, bc, n, true, out_c)?;
+                        film_in_place(out_c, &f[b0 * 2 * c..(b0 + bc) * 2 * c], c, n);
+                    }
+                    (None, _) => images_product(w2, &cols2, bc, n, true, out_c)?,
+                }
+                Ok(())
             })?;
         }
-        let h = Tensor::from_vec(h, (b, c, self.g1.out_h(), self.g1.out_w()), &dev)?;
-        if let Ok(mut slot) = self.h.lock() {
-            *slot = Some(h);
+        let shape = (b, c, self.g1.out_h(), self.g1.out_w());
+        let h = Tensor::from_vec(h, shape, &dev)?;
+        let pre = if film.is_some() && self.keep {
+            Some(Tensor::from_vec(pre, shape, &dev)?)
+        } else {
+            None
+        };
+        if let Ok(mut slot) = self.kept.lock() {
+            *slot = Some((h, pre));
         }
         Ok(out)
     }
 
-    /// `dx` (empty unless wanted) and the flat weight gradient (if wanted).
+    /// `dx` (empty unless wanted), the flat weight gradient and the FiLM input's gradient
+    /// (each if wanted). `y` is the block's output before FiLM (its output without FiLM).
     #[allow(clippy::too_many_arguments)]
     fn bwd_cpu<T: Float>(
         &self,
         x: &Tensor,
         h: &Tensor,
         w: &Tensor,
-        res: &Tensor,
+        film: Option<&Tensor>,
+        y: &Tensor,
         dy: &Tensor,
-        want_x: bool,
-        want_w: bool,
-    ) -> candle_core::Result<(Vec<T>, Option<Tensor>)> {
+        want: Wanted,
+    ) -> candle_core::Result<(Vec<T>, Option<Tensor>, Option<Tensor>)> {
+        let Wanted {
+            x: want_x,
+            w: want_w,
+            film: want_f,
+        } = want;
         let (c, n, k1, k2) = (self.c, self.n(), self.k1(), self.k2());
         let (r1, r2, rs) = (self.g1.rows(), self.g2.rows(), self.gs.rows());
         let img = self.g1.image_len();
@@ -108,27 +156,36 @@ impl BlockOp {
         let w2t: Vec<T> = transposed_vec(&w2.narrow(1, 0, r2 + rs)?)?;
         let (w1t, w2t) = (Mat::rows(&w1t, r1, c, c), Mat::rows(&w2t, r2 + rs, c, c));
         let mut dx = pool::zeroed::<T>(if want_x { b * img } else { 0 });
-        let dx_chunks: Vec<Option<&mut [T]>> = if want_x {
-            dx.chunks_mut(chunk * img).map(Some).collect()
-        } else {
-            (0..n_chunks).map(|_| None).collect()
-        };
-        let ts: Vec<Tensor> = [x, h, res, dy]
-            .iter()
+        let dx_chunks = optional_chunks(&mut dx, chunk * img, n_chunks);
+        let film = film.map(|f| f.detach().contiguous()).transpose()?;
+        let ts: Vec<Tensor> = [x, h, y, dy]
+            .into_iter()
+            .chain(film.as_ref())
             .map(|t| t.detach().contiguous())
             .collect::<candle_core::Result<_>>()?;
         let guards: Vec<_> = ts.iter().map(Tensor::storage_and_layout).collect();
         let sl = slices_of::<T>(&guards)?;
-        let (x, h, res, dy) = (sl[0], sl[1], sl[2], sl[3]);
+        let (x, h, y, dy, film) = (sl[0], sl[1], sl[2], sl[3], sl.get(4).copied());
         let per = c * n;
         let parts = pool::map(dx_chunks, |ci, mut dx_c| {
             let (b0, bc) = (ci * chunk, chunk.min(b - ci * chunk));
             let bn = bc * n;
             let x_c = &x[b0 * img..(b0 + bc) * img];
             let span = b0 * per..(b0 + bc) * per;
-            let (h_c, res_c, dy_c) = (&h[span.clone()], &res[span.clone()], &dy[span]);
+            let (h_c, y_c, dy_c) = (&h[span.clone()], &y[span.clone()], &dy[span]);
+            // FiLM: out = (1 + γ) ⊙ y + β, so dy → (1 + γ) ⊙ dy and the FiLM input's parts.
+            let (dy_c, dfilm) = match film {
+                Some(f) => {
+                    let f_c = &f[b0 * 2 * c..(b0 + bc) * 2 * c];
+                    let dfilm = want_f.then(|| film_grad(dy_c, y_c, c, n));
+                    let mut d = dy_c.to_vec();
+                    film_scale_in_place(&mut d, f_c, c, n);
+                    (std::borrow::Cow::Owned(d), dfilm)
+                }
+                None => (std::borrow::Cow::Borrowed(dy_c), None),
+            };
             // Second matmul: y = relu(W2 @ [cols(h); cols(x); 1]).
-            let d2 = to_matrix(dy_c, Some(res_c), c, bc, n);
+            let d2 = to_matrix(&dy_c, Some(y_c), c, bc, n);
             let d2 = Mat::rows(&d2, c, bn, bn);
             let dw2t = weight_grad_part(want_w, k2, d2, || self.cols2(h_c, x_c, bc))?;
             let dc = matmul(w2t, d2)?; // (K2 + Ks, bc·N)
@@ -145,8 +202,15 @@ impl BlockOp {
                 let dc = matmul(w1t, d1)?; // (K1 − 1, bc·N)
                 col2im(&dc, bc, &self.g1, dx_c, false);
             }
-            Ok((dw1t, dw2t))
+            Ok(((dw1t, dw2t), dfilm))
         })?;
+        let (parts, dfilm): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+        let dfilm = if want_f {
+            let d: Vec<T> = dfilm.into_iter().flatten().flatten().collect();
+            Some(Tensor::from_vec(d, (b, 2 * c), &candle_core::Device::Cpu)?)
+        } else {
+            None
+        };
         let dw = if want_w {
             let (p1, p2): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
             let d1 = sum_transposed(p1, (k1, c))?;
@@ -160,13 +224,152 @@ impl BlockOp {
         } else {
             None
         };
-        Ok((dx, dw))
+        Ok((dx, dw, dfilm))
     }
+
+    /// The backward pass: gradients of `x`, the weights and the FiLM input (each if tracked).
+    fn bwd_all(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        film: Option<&Tensor>,
+        res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let want = Wanted {
+            x: x.track_op(),
+            w: w.track_op(),
+            film: film.is_some_and(Tensor::track_op),
+        };
+        if !want.x && !want.w && !want.film {
+            return Ok((None, None, None));
+        }
+        // Kept (not taken) so that a second backward pass over the same graph works too.
+        let (h, pre) = self
+            .kept
+            .lock()
+            .ok()
+            .and_then(|k| k.clone())
+            .ok_or_else(|| {
+                candle_core::Error::Msg("mpn-residual-block: no forward state".into())
+            })?;
+        let y = match (film, &pre) {
+            (None, _) => res,
+            (Some(_), Some(pre)) => pre,
+            (Some(_), None) => candle_core::bail!("mpn-residual-block: no output before FiLM"),
+        };
+        let dev = candle_core::Device::Cpu;
+        with_float!(self.name(), dy.dtype(), T => {
+            let (dx, dw, df) = self.bwd_cpu::<T>(x, &h, w, film, y, dy, want)?;
+            let dx = if want.x {
+                Some(Tensor::from_vec(dx, x.shape(), &dev)?)
+            } else {
+                None
+            };
+            Ok((dx, dw, df))
+        })
+    }
+
+    fn name(&self) -> &'static str {
+        "mpn-residual-block"
+    }
+
+    /// The forward pass on CPU storages (`film` the FiLM input's, when the op has one).
+    fn cpu_fwd_all(
+        &self,
+        (s1, l1): (&CpuStorage, &Layout),
+        (s2, l2): (&CpuStorage, &Layout),
+        film: Option<(&CpuStorage, &Layout)>,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let b = self.g1.batch(l1.shape())?;
+        let shape = Shape::from((b, self.c, self.g1.out_h(), self.g1.out_w()));
+        let name = BlockOp::name(self);
+        let out = with_float!(name, s1.dtype(), T => {
+            let x = contiguous::<T>(s1, l1, name)?;
+            let w = contiguous::<T>(s2, l2, name)?;
+            let f = film.map(|(s, l)| contiguous::<T>(s, l, name)).transpose()?;
+            T::to_cpu_storage_owned(self.fwd(x, b, w, f)?)
+        });
+        Ok((out, shape))
+    }
+}
+
+/// Which gradients a backward pass computes.
+#[derive(Debug, Clone, Copy)]
+struct Wanted {
+    x: bool,
+    w: bool,
+    film: bool,
+}
+
+/// `buf` in pieces of `len` as `Some`, or `n` times `None` when `buf` is empty (an output
+/// that is not computed).
+fn optional_chunks<T>(buf: &mut [T], len: usize, n: usize) -> Vec<Option<&mut [T]>> {
+    if buf.is_empty() {
+        (0..n).map(|_| None).collect()
+    } else {
+        buf.chunks_mut(len.max(1)).map(Some).collect()
+    }
+}
+
+/// `v ← f(v, 1 + γ, β)` for every value `v` of `(bc, C, N)` images, with `film` the
+/// images' `(bc, 2C)` rows `[γ | β]`.
+fn per_plane<T: Float>(images: &mut [T], film: &[T], c: usize, n: usize, f: impl Fn(T, T, T) -> T) {
+    let one = T::one();
+    for (img, fr) in images.chunks_exact_mut(c * n).zip(film.chunks_exact(2 * c)) {
+        for (co, plane) in img.chunks_exact_mut(n).enumerate() {
+            let (g, b) = (fr[co] + one, fr[c + co]);
+            for v in plane.iter_mut() {
+                *v = f(*v, g, b);
+            }
+        }
+    }
+}
+
+/// FiLM in place: `v ← v · (1 + γ) + β`. Two roundings, a product then a sum, as candle's
+/// `broadcast_mul` followed by `broadcast_add` (no fused multiply-add).
+fn film_in_place<T: Float>(images: &mut [T], film: &[T], c: usize, n: usize) {
+    per_plane(images, film, c, n, |v, g, b| v * g + b);
+}
+
+/// The gradient through FiLM to its input images, in place: `dy ← dy · (1 + γ)`.
+fn film_scale_in_place<T: Float>(dy: &mut [T], film: &[T], c: usize, n: usize) {
+    per_plane(dy, film, c, n, |v, g, _| v * g);
+}
+
+/// The gradient of the FiLM input `(bc, 2C)` rows `[Σ dy·y | Σ dy]` over each image's
+/// channel planes, summed as candle sums the same products over a tensor's last dimension
+/// (its `vec_reduce_sum`), so training takes the sums candle's own FiLM graph would take.
+fn film_grad<T: Float>(dy: &[T], y: &[T], c: usize, n: usize) -> Vec<T> {
+    let mut out = vec![T::default(); dy.len() / (c * n).max(1) * 2 * c];
+    let mut prod = vec![T::default(); n];
+    let planes = dy.chunks_exact(n).zip(y.chunks_exact(n));
+    for (i, (d, y)) in planes.enumerate() {
+        let (bi, co) = (i / c, i % c);
+        for ((p, d), y) in prod.iter_mut().zip(d).zip(y) {
+            *p = *d * *y;
+        }
+        out[bi * 2 * c + co] = row_sum(&prod);
+        out[bi * 2 * c + c + co] = row_sum(d);
+    }
+    out
+}
+
+/// candle's own sum of a row (its CPU reduction kernel, vectorised where the CPU allows).
+fn row_sum<T: Float>(row: &[T]) -> T {
+    let mut s = T::default();
+    // SAFETY: the pointer and length are those of `row`, a live slice, and `s` is a valid
+    // place to write one element: the contract of `VecOps::vec_reduce_sum`.
+    #[allow(unsafe_code)]
+    unsafe {
+        T::vec_reduce_sum(row.as_ptr(), &mut s, row.len())
+    };
+    s
 }
 
 impl CustomOp2 for BlockOp {
     fn name(&self) -> &'static str {
-        "mpn-residual-block"
+        BlockOp::name(self)
     }
 
     fn cpu_fwd(
@@ -176,14 +379,7 @@ impl CustomOp2 for BlockOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let b = self.g1.batch(l1.shape())?;
-        let shape = Shape::from((b, self.c, self.g1.out_h(), self.g1.out_w()));
-        let name = self.name();
-        let out = with_float!(name, s1.dtype(), T => {
-            let x = contiguous::<T>(s1, l1, name)?;
-            T::to_cpu_storage_owned(self.fwd(x, b, contiguous::<T>(s2, l2, name)?)?)
-        });
-        Ok((out, shape))
+        self.cpu_fwd_all((s1, l1), (s2, l2), None)
     }
 
     fn bwd(
@@ -193,24 +389,39 @@ impl CustomOp2 for BlockOp {
         res: &Tensor,
         dy: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let (want_x, want_w) = (x.track_op(), w.track_op());
-        if !want_x && !want_w {
-            return Ok((None, None));
-        }
-        // Kept (not taken) so that a second backward pass over the same graph works too.
-        let h = self.h.lock().ok().and_then(|h| h.clone()).ok_or_else(|| {
-            candle_core::Error::Msg("mpn-residual-block: no forward state".into())
-        })?;
-        let dev = candle_core::Device::Cpu;
-        with_float!(self.name(), dy.dtype(), T => {
-            let (dx, dw) = self.bwd_cpu::<T>(x, &h, w, res, dy, want_x, want_w)?;
-            let dx = if want_x {
-                Some(Tensor::from_vec(dx, x.shape(), &dev)?)
-            } else {
-                None
-            };
-            Ok((dx, dw))
-        })
+        let (dx, dw, _) = self.bwd_all(x, w, None, res, dy)?;
+        Ok((dx, dw))
+    }
+}
+
+/// The block with FiLM: the third input is the `(B, 2C)` FiLM input.
+impl CustomOp3 for BlockOp {
+    fn name(&self) -> &'static str {
+        BlockOp::name(self)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        self.cpu_fwd_all((s1, l1), (s2, l2), Some((s3, l3)))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        film: &Tensor,
+        res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        self.bwd_all(x, w, Some(film), res, dy)
     }
 }
 
@@ -239,7 +450,22 @@ pub struct BlockWeights<'a> {
 /// (which runs the same chunks in reverse). `x` gets one gradient, `h` never enters candle's
 /// graph. Elsewhere it is [`conv2d_fused`] followed by [`conv2d_sum`].
 pub fn residual_block(x: &Tensor, wt: BlockWeights<'_>) -> candle_core::Result<Tensor> {
-    let (_, c_in, h, w) = x.dims4()?;
+    residual_block_film(x, wt, None)
+}
+
+/// [`residual_block`] followed by FiLM: `(1 + γ) ⊙ block(x) + β` per image and channel,
+/// with `film` the `(B, 2C)` rows `[γ | β]` (e.g. a linear layer of the sentence).
+///
+/// On the CPU with f32/f64 the FiLM runs inside the block's op, on each chunk while it is
+/// in cache, and its backward pass gives `film` its gradient straight from the chunks
+/// (with candle's own row sums); elsewhere it is candle's `broadcast_mul` and
+/// `broadcast_add`. Both give the same forward values.
+pub fn residual_block_film(
+    x: &Tensor,
+    wt: BlockWeights<'_>,
+    film: Option<&Tensor>,
+) -> candle_core::Result<Tensor> {
+    let (b, c_in, h, w) = x.dims4()?;
     let c = wt.w1.dim(0)?;
     for (name, t, want) in [
         ("w1", wt.w1, vec![c, c_in, 3, 3]),
@@ -267,6 +493,15 @@ pub fn residual_block(x: &Tensor, wt: BlockWeights<'_>) -> candle_core::Result<T
     };
     let g1 = geo(c_in, h, w, 3, 2, 1);
     g1.check()?;
+    if let Some(f) = film {
+        if f.dims() != [b, 2 * c] {
+            candle_core::bail!(
+                "residual_block: film is {:?}, expected [{b}, {}]",
+                f.shape(),
+                2 * c
+            )
+        }
+    }
     let (oh, ow) = (g1.out_h(), g1.out_w());
     let g2 = geo(c, oh, ow, 3, 1, 1);
     let gs = geo(c_in, h, w, 1, 2, 0);
@@ -291,7 +526,11 @@ pub fn residual_block(x: &Tensor, wt: BlockWeights<'_>) -> candle_core::Result<T
                 padding: 0,
             },
         ];
-        return conv2d_sum(&inputs, Some(&(wt.b2 + wt.bs)?), true);
+        let y = conv2d_sum(&inputs, Some(&(wt.b2 + wt.bs)?), true)?;
+        return match film {
+            Some(f) => film_candle(&y, f),
+            None => Ok(y),
+        };
     }
     let w1 = Tensor::cat(&[wt.w1.reshape((c, g1.rows()))?, wt.b1.reshape((c, 1))?], 1)?;
     let w2 = Tensor::cat(
@@ -303,12 +542,25 @@ pub fn residual_block(x: &Tensor, wt: BlockWeights<'_>) -> candle_core::Result<T
         1,
     )?;
     let flat = Tensor::cat(&[w1.flatten_all()?, w2.flatten_all()?], 0)?;
+    let keep = x.track_op() || flat.track_op() || film.is_some_and(Tensor::track_op);
     let op = BlockOp {
         g1,
         g2,
         gs,
         c,
-        h: std::sync::Mutex::new(None),
+        keep,
+        kept: std::sync::Mutex::new(None),
     };
-    x.contiguous()?.apply_op2(&flat, op)
+    match film {
+        Some(f) => x.contiguous()?.apply_op3(&flat, &f.contiguous()?, op),
+        None => x.contiguous()?.apply_op2(&flat, op),
+    }
+}
+
+/// FiLM with candle's ops: `y` `(B, C, h, w)`, `film` `(B, 2C)` rows `[γ | β]`.
+fn film_candle(y: &Tensor, film: &Tensor) -> candle_core::Result<Tensor> {
+    let (b, c, _, _) = y.dims4()?;
+    let gamma = (film.narrow(1, 0, c)? + 1.0)?.reshape((b, c, 1, 1))?;
+    let beta = film.narrow(1, c, c)?.reshape((b, c, 1, 1))?;
+    y.broadcast_mul(&gamma)?.broadcast_add(&beta)
 }

@@ -70,7 +70,7 @@ mod im2col;
 mod pool;
 mod sum;
 
-pub use block::{residual_block, BlockWeights};
+pub use block::{residual_block, residual_block_film, BlockWeights};
 pub use cat::cat_channels;
 pub use chunk::CHUNK_BYTES;
 pub use im2col::{Col2Im, Im2Col, Im2ColGeometry};

@@ -449,3 +449,98 @@ fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
     }
     Ok(())
 }
+
+#[test]
+fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()> {
+    use mpn_vision::conv::{residual_block, residual_block_film, BlockWeights};
+    let dev = Device::Cpu;
+    // The last case has enough images for several chunks per thread.
+    for (b, c_in, c, h, w) in [(5, 4, 6, 9, 8), (1, 2, 3, 1, 2), (40, 4, 16, 24, 24)] {
+        let x = Var::randn(0f32, 1., (b, c_in, h, w), &dev)?;
+        let ws: Vec<Var> = [
+            vec![c, c_in, 3, 3],
+            vec![c],
+            vec![c, c, 3, 3],
+            vec![c],
+            vec![c, c_in, 1, 1],
+            vec![c],
+        ]
+        .into_iter()
+        .map(|s| Var::randn(0f32, 0.5, s, &dev))
+        .collect::<candle_core::Result<_>>()?;
+        let wt = BlockWeights {
+            w1: &ws[0],
+            b1: &ws[1],
+            w2: &ws[2],
+            b2: &ws[3],
+            ws: &ws[4],
+            bs: &ws[5],
+        };
+        let film = Var::randn(0f32, 0.5, (b, 2 * c), &dev)?;
+        let ours = residual_block_film(&x, wt, Some(&film))?;
+        // Reference: the block, then FiLM as candle's broadcast ops.
+        let y = residual_block(&x, wt)?;
+        let gamma = (film.narrow(1, 0, c)? + 1.0)?.reshape((b, c, 1, 1))?;
+        let beta = film.narrow(1, c, c)?.reshape((b, c, 1, 1))?;
+        let theirs = y.broadcast_mul(&gamma)?.broadcast_add(&beta)?;
+        assert_eq!(rel_diff(&ours, &theirs), 0.0, "forward ({b}, {c_in}, {c})");
+        // Without any gradient tracked (evaluation) the op takes its in-place path.
+        let plain = residual_block_film(
+            &x.detach(),
+            wt_detached(&ws)?.as_weights(),
+            Some(&film.detach()),
+        )?;
+        assert_eq!(rel_diff(&ours, &plain), 0.0, "untracked forward");
+        let r = Tensor::randn(0f32, 1., ours.dims(), &dev)?;
+        let ga = (&ours * &r)?.sum_all()?.backward()?;
+        let gb = (&theirs * &r)?.sum_all()?.backward()?;
+        for (name, v) in [("x", &x), ("film", &film)].into_iter().chain(
+            ["w1", "b1", "w2", "b2", "ws", "bs"]
+                .into_iter()
+                .zip(ws.iter()),
+        ) {
+            let (a, t) = (ga.get(v).unwrap(), gb.get(v).unwrap());
+            assert_eq!(
+                rel_diff(a, t),
+                0.0,
+                "grad of {name} ({b}, {c_in}, {c}, {h}, {w})"
+            );
+        }
+        // A second backward pass over the same graph gives the same gradients.
+        let again = (&ours * &r)?.sum_all()?.backward()?;
+        assert_eq!(
+            rel_diff(again.get(&film).unwrap(), ga.get(&film).unwrap()),
+            0.0
+        );
+        // A FiLM input of the wrong shape is an error naming it.
+        let bad = Tensor::zeros((b, c), DType::F32, &dev)?;
+        let e = residual_block_film(&x, wt, Some(&bad))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("film"), "{e}");
+    }
+    Ok(())
+}
+
+/// Detached copies of a block's six weights.
+struct Detached(Vec<Tensor>);
+
+impl Detached {
+    fn as_weights(&self) -> mpn_vision::conv::BlockWeights<'_> {
+        let t = &self.0;
+        mpn_vision::conv::BlockWeights {
+            w1: &t[0],
+            b1: &t[1],
+            w2: &t[2],
+            b2: &t[3],
+            ws: &t[4],
+            bs: &t[5],
+        }
+    }
+}
+
+fn wt_detached(ws: &[Var]) -> candle_core::Result<Detached> {
+    Ok(Detached(
+        ws.iter().map(|v| v.as_tensor().detach()).collect(),
+    ))
+}
