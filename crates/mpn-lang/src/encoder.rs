@@ -24,7 +24,7 @@ pub trait SentenceEncoder {
 pub enum Activation {
     /// `max(x, 0)`.
     Relu,
-    /// `tanh(x)`.
+    /// `tanh(x)` ([`mpn_nn::tanh`]: candle's values, vectorised).
     Tanh,
     /// `x`.
     Identity,
@@ -35,7 +35,7 @@ impl Activation {
     pub fn apply(self, xs: &Tensor) -> candle_core::Result<Tensor> {
         match self {
             Self::Relu => xs.relu(),
-            Self::Tanh => xs.tanh(),
+            Self::Tanh => mpn_nn::tanh(xs),
             Self::Identity => Ok(xs.clone()),
         }
     }

@@ -1,14 +1,21 @@
 //! Neural-network pieces shared by the MPN's sentence encoder (`mpn-lang`), image encoder
 //! (`mpn-vision`) and the network that joins them (`mpn-train`), which must not depend on
-//! each other. Today that is one piece: [`SeededDropout`], inverted dropout whose masks come
+//! each other. The first is [`SeededDropout`], inverted dropout whose masks come
 //! from a [`DropoutRng`] — a seeded ChaCha stream that the caller owns and passes to every
 //! forward pass in training mode — instead of candle's CPU RNG, which cannot be seeded. A
 //! network that hands the same stream to all of its dropouts, and reseeds it before each
 //! training step or batch of Monte-Carlo passes, draws the same masks on every run, so
 //! training and resumed training are reproducible bit for bit.
+//!
+//! Two more pieces serve the encoders' speed: [`tanh`], candle's `tanh` with the same values
+//! and gradients but vectorised (both encoders' `tanh` activation), and [`pool`], the
+//! thread pool (candle's own) that the custom CPU ops of `mpn-vision` and [`tanh`] run on.
 
 mod dropout;
 mod error;
+pub mod pool;
+mod tanh;
 
 pub use dropout::{DropoutRng, SeededDropout};
 pub use error::{Error, Result};
+pub use tanh::tanh;

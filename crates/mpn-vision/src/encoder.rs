@@ -33,7 +33,7 @@ pub trait ImageEncoder {
 pub enum Activation {
     /// `max(x, 0)`.
     Relu,
-    /// `tanh(x)`, in `(−1, 1)` like the normalised image.
+    /// `tanh(x)`, in `(−1, 1)` like the normalised image ([`mpn_nn::tanh`]: candle's values, vectorised).
     Tanh,
     /// `1 / (1 + e^{−x})`.
     Sigmoid,
@@ -46,7 +46,7 @@ impl Activation {
     pub fn apply(self, xs: &Tensor) -> candle_core::Result<Tensor> {
         match self {
             Self::Relu => xs.relu(),
-            Self::Tanh => xs.tanh(),
+            Self::Tanh => mpn_nn::tanh(xs),
             Self::Sigmoid => candle_nn::ops::sigmoid(xs),
             Self::Identity => Ok(xs.clone()),
         }

@@ -67,8 +67,9 @@ mod cat;
 mod chunk;
 mod gemm;
 mod im2col;
-mod pool;
 mod sum;
+
+use mpn_nn::pool;
 
 pub use block::{residual_block, residual_block_film, BlockWeights};
 pub use cat::cat_channels;

@@ -1,25 +1,25 @@
-//! The threads the ops' chunks run on: candle's own CPU pool, the one its element-wise ops
-//! use, so that a step does not keep two pools busy on the same cores (candle's workers
-//! spin for a while after each of its ops, and rayon's threads would have to share the
-//! cores with that spinning).
+//! The threads that the custom CPU ops of the encoders (convolutions, `tanh`) run their
+//! pieces on: candle's own CPU pool, the one its element-wise ops use, so that a step does
+//! not keep two pools busy on the same cores (candle's workers spin for a while after each
+//! of its ops, and rayon's threads would have to share the cores with that spinning).
 
 use std::mem::MaybeUninit;
 use std::sync::Mutex;
 
-use super::Float;
+use candle_core::WithDType;
 
 /// Below this many elements a buffer is zeroed on the calling thread.
 const PARALLEL_ZEROING: usize = 1 << 16;
 
 /// Threads that run the chunks: candle's pool workers and the calling thread.
-pub(super) fn threads() -> usize {
+pub fn threads() -> usize {
     candle_core::utils::barrier_pool().n_workers() + 1
 }
 
 /// `f(i, item)` for every item, spread over [`threads`] threads, the results in item order,
 /// or the error of the first item (in item order) that failed. `f` must not call `map`
 /// itself: candle's pool serves one caller at a time.
-pub(super) fn map<I, R, F>(items: Vec<I>, f: F) -> candle_core::Result<Vec<R>>
+pub fn map<I, R, F>(items: Vec<I>, f: F) -> candle_core::Result<Vec<R>>
 where
     I: Send,
     R: Send,
@@ -50,7 +50,7 @@ where
         .into_iter()
         .map(|s| match s.into_inner() {
             Ok(Slot::Done(r)) => r,
-            _ => candle_core::bail!("mpn-conv: a chunk did not run"),
+            _ => candle_core::bail!("mpn-nn pool: a piece of work did not run"),
         })
         .collect()
 }
@@ -59,7 +59,7 @@ where
 /// large output and gradient buffers are otherwise zeroed, and their fresh pages faulted
 /// in, by the calling thread alone while the others wait.
 #[allow(unsafe_code)]
-pub(super) fn zeroed<T: Float>(len: usize) -> Vec<T> {
+pub fn zeroed<T: WithDType>(len: usize) -> Vec<T> {
     if len < PARALLEL_ZEROING || threads() == 1 {
         return vec![T::zero(); len];
     }
