@@ -295,6 +295,44 @@ mod tests {
         }
     }
 
+    /// Every one of the 2³² inputs against the C library (about half a minute on two
+    /// cores): `cargo test --release -p mpn-nn -- --ignored every_f32`.
+    #[test]
+    #[ignore = "exhaustive, run by hand on a glibc machine"]
+    fn every_f32_matches_the_c_library_tanhf() {
+        let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
+        let bad: u64 = std::thread::scope(|s| {
+            let workers: Vec<_> = (0..threads as u32)
+                .map(|w| {
+                    s.spawn(move || {
+                        let mut bad = 0u64;
+                        let mut hi = w;
+                        while hi <= 0xffff {
+                            let xs: Vec<f32> = (0..=0xffffu32)
+                                .map(|lo| f32::from_bits(hi << 16 | lo))
+                                .collect();
+                            let mut ys = xs.clone();
+                            tanh_in_place(&mut ys);
+                            for (x, y) in xs.iter().zip(&ys) {
+                                let want = x.tanh();
+                                if y.to_bits() != want.to_bits() && !(y.is_nan() && want.is_nan()) {
+                                    bad += 1;
+                                }
+                            }
+                            hi += threads as u32;
+                        }
+                        bad
+                    })
+                })
+                .collect();
+            workers
+                .into_iter()
+                .map(|h| h.join().unwrap_or(u64::MAX))
+                .sum()
+        });
+        assert_eq!(bad, 0, "inputs whose tanh differs from the C library's");
+    }
+
     #[test]
     fn the_scalar_and_vector_paths_agree() {
         let xs = inputs();
