@@ -4,6 +4,7 @@
 //! The frozen word vectors are not in the checkpoint: `config.json` names their source and
 //! the tokenizer fingerprint, and loading refuses different vectors.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
@@ -16,7 +17,7 @@ use mpn_lang::Encoding;
 use crate::calibration::Calibration;
 use crate::config::RunConfig;
 use crate::model::{Mpn, MpnInput, DOFS};
-use crate::run::{load_weights, read_json};
+use crate::run::{load_weights, named_vars, read_json};
 use crate::vocab::Language;
 use crate::{Result, TrainError};
 
@@ -28,7 +29,6 @@ pub struct MpnPolicy {
     dir: PathBuf,
     device: Device,
     calibration: Option<Calibration>,
-    _vars: VarMap,
 }
 
 impl MpnPolicy {
@@ -53,10 +53,24 @@ impl MpnPolicy {
         let cfg: RunConfig = read_json(&config_path)?;
         cfg.validate(&config_path)?;
         let language = Language::load(&cfg.language)?;
+        let embeddings = language.embeddings()?.to_device(device)?;
+        // The weights are checked against the config through a VarMap (every error names the
+        // tensor), then the network is built again on plain tensors: candle records an
+        // autograd graph for every op on a Var, which would keep each pass's intermediates
+        // alive until its output is dropped, and inference wants no gradients.
         let vars = VarMap::new();
-        let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
-        let model = Mpn::new(&cfg.model, language.embeddings()?.to_device(device)?, vb)?;
+        Mpn::new(
+            &cfg.model,
+            embeddings.clone(),
+            VarBuilder::from_varmap(&vars, DType::F32, device),
+        )?;
         load_weights(&vars, &dir.join("model.safetensors"))?;
+        let weights: HashMap<String, Tensor> = named_vars(&vars)
+            .into_iter()
+            .map(|(name, v)| (name, v.as_tensor().detach()))
+            .collect();
+        let vb = VarBuilder::from_tensors(weights, DType::F32, device);
+        let model = Mpn::new(&cfg.model, embeddings, vb)?;
         let calibration = crate::calibration::load(dir)?;
         Ok(Self {
             cfg,
@@ -65,7 +79,6 @@ impl MpnPolicy {
             dir: dir.to_path_buf(),
             device: device.clone(),
             calibration,
-            _vars: vars,
         })
     }
 

@@ -211,7 +211,7 @@ fn corrupt_checkpoints_are_rejected_with_the_file_named() {
     let d = data(&tmp.path().join("data"));
     let out = tmp.path().join("run");
     run(&d, &out, &["train.epochs=1"], false, None).unwrap();
-    MpnPolicy::load(&out).unwrap();
+    assert_inference_builds_no_graph(&MpnPolicy::load(&out).unwrap());
     let weights = out.join("model.safetensors");
     let original = std::fs::read(&weights).unwrap();
     let expect_err = |what: &str| {
@@ -571,4 +571,24 @@ fn the_paper_original_preset_is_the_paper_preset_without_our_additions() {
     assert_eq!(paper.model.vision.channels, ours.model.vision.channels);
     assert_eq!(paper.train.lr, ours.train.lr);
     assert_eq!(paper.train.batch_size, ours.train.batch_size);
+}
+
+/// A loaded policy's network runs on plain tensors: its outputs carry no autograd graph
+/// (which would keep every intermediate of a pass alive until the output is dropped).
+fn assert_inference_builds_no_graph(p: &MpnPolicy) {
+    use candle_core::{DType, Device, Tensor};
+    use mpn_train::model::MpnInput;
+    let dev = Device::Cpu;
+    let m = &p.config().model;
+    let (h, w) = (m.vision.image_height, m.vision.image_width);
+    let input = MpnInput {
+        images: Tensor::zeros((2, 3, h, w), DType::F32, &dev).unwrap(),
+        tokens: Tensor::zeros((2, m.language.sentence_len), DType::U32, &dev).unwrap(),
+        start: Tensor::zeros((2, 7), DType::F32, &dev).unwrap(),
+    };
+    let (weights, goal) = p.model().params_t(&input, true).unwrap();
+    assert!(
+        !weights.track_op() && !goal.track_op(),
+        "inference built a graph"
+    );
 }
