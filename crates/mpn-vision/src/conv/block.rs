@@ -28,8 +28,8 @@ struct BlockOp {
     /// shortcut on `x`: 1×1, stride 2, no padding.
     gs: Im2ColGeometry,
     c: usize,
-    /// Whether a gradient will be asked for (any input tracks one): only then does a FiLM
-    /// block keep its output before FiLM.
+    /// Whether a gradient will be asked for (any input tracks one): only then does the
+    /// forward pass keep `h` (and, under FiLM, its output before FiLM) for the whole batch.
     keep: bool,
     /// What the forward pass kept for the backward pass (`(B, C, H', W')` each).
     kept: std::sync::Mutex<Option<Kept>>,
@@ -75,7 +75,8 @@ impl BlockOp {
         let img = self.g1.image_len();
         let per = c * n;
         let mut out = pool::zeroed::<T>(b * per);
-        let mut h = pool::zeroed::<T>(b * per);
+        // Without a backward pass to come, `h` lives only as long as its chunk's products.
+        let mut h = pool::zeroed::<T>(if self.keep { b * per } else { 0 });
         let mut pre = pool::zeroed::<T>(if film.is_some() && self.keep {
             b * per
         } else {
@@ -86,14 +87,23 @@ impl BlockOp {
             let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Forward);
             let w1 = Mat::rows(&w[..c * k1], c, k1, k1);
             let w2 = Mat::rows(&w[c * k1..], c, k2, k2);
-            let pre_chunks = optional_chunks(&mut pre, chunk * per, b.div_ceil(chunk));
+            let n_chunks = b.div_ceil(chunk);
+            let pre_chunks = optional_chunks(&mut pre, chunk * per, n_chunks);
             let chunks = out
                 .chunks_mut(chunk * per)
-                .zip(h.chunks_mut(chunk * per))
+                .zip(optional_chunks(&mut h, chunk * per, n_chunks))
                 .zip(pre_chunks);
             pool::map(chunks.collect(), |ci, ((out_c, h_c), pre_c)| {
                 let (b0, bc) = (ci * chunk, out_c.len() / per);
                 let x_c = &x[b0 * img..(b0 + bc) * img];
+                let mut scratch = Vec::new();
+                let h_c = match h_c {
+                    Some(h_c) => h_c,
+                    None => {
+                        scratch.resize(bc * per, T::default());
+                        &mut scratch[..]
+                    }
+                };
                 images_product(w1, &self.cols1(x_c, bc), bc, n, true, h_c)?;
                 let cols2 = self.cols2(h_c, x_c, bc);
                 match (film, pre_c) {
@@ -111,15 +121,16 @@ impl BlockOp {
                 Ok(())
             })?;
         }
-        let shape = (b, c, self.g1.out_h(), self.g1.out_w());
-        let h = Tensor::from_vec(h, shape, &dev)?;
-        let pre = if film.is_some() && self.keep {
-            Some(Tensor::from_vec(pre, shape, &dev)?)
-        } else {
-            None
-        };
-        if let Ok(mut slot) = self.kept.lock() {
-            *slot = Some((h, pre));
+        if self.keep {
+            let shape = (b, c, self.g1.out_h(), self.g1.out_w());
+            let h = Tensor::from_vec(h, shape, &dev)?;
+            let pre = match film {
+                Some(_) => Some(Tensor::from_vec(pre, shape, &dev)?),
+                None => None,
+            };
+            if let Ok(mut slot) = self.kept.lock() {
+                *slot = Some((h, pre));
+            }
         }
         Ok(out)
     }
