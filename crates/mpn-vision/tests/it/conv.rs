@@ -389,6 +389,17 @@ fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
             bs: &bs,
         };
         let ours = residual_block(&x, wt)?;
+        // Without any gradient tracked (evaluation) `h` lives per chunk only: same values.
+        let plain = wt_detached(&[
+            w1.clone(),
+            b1.clone(),
+            w2.clone(),
+            b2.clone(),
+            ws.clone(),
+            bs.clone(),
+        ])?;
+        let untracked = residual_block(&x.detach(), plain.as_weights())?;
+        assert_eq!(rel_diff(&ours, &untracked), 0.0, "untracked forward");
         // Reference: candle's own conv2d, bias, ReLU and sum.
         let hh = x
             .conv2d(&w1, 1, 2, 1, 1)?
