@@ -1,6 +1,6 @@
 //! [`residual_block`]: a whole residual block (conv1 + ReLU, then conv2 + 1×1 shortcut +
 //! biases + ReLU, then optionally FiLM) as one custom op that keeps `h` for its backward
-//! pass.
+//! pass when a gradient is tracked (per chunk only otherwise).
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
@@ -458,7 +458,8 @@ pub struct BlockWeights<'a> {
 ///
 /// On the CPU with f32/f64 this is one custom op: per chunk of images, conv1's matmul, the
 /// ReLU, and one matmul for conv2 + shortcut + biases, with `h` kept for the backward pass
-/// (which runs the same chunks in reverse). `x` gets one gradient, `h` never enters candle's
+/// when any input tracks a gradient (which runs the same chunks in reverse; without one, `h`
+/// lives per chunk only). `x` gets one gradient, `h` never enters candle's
 /// graph. Elsewhere it is [`conv2d_fused`] followed by [`conv2d_sum`].
 pub fn residual_block(x: &Tensor, wt: BlockWeights<'_>) -> candle_core::Result<Tensor> {
     residual_block_film(x, wt, None)

@@ -29,7 +29,7 @@
 //! [`conv2d_fused`] (one input, bias, optional ReLU) and [`conv2d`] (candle's signature) are
 //! the one-input cases. [`residual_block`] runs a whole residual block — conv1 + ReLU, then
 //! conv2 + 1×1 shortcut + biases + ReLU as one stacked matmul — per chunk in one op, keeping
-//! `h` for its backward pass; [`residual_block_film`] also applies FiLM inside the op, on
+//! `h` for its backward pass when a gradient is tracked; [`residual_block_film`] also applies FiLM inside the op, on
 //! each chunk while it is in cache. [`Im2Col`] and [`Col2Im`] are also exposed as differentiable custom
 //! ops on the whole batch (each the other's backward pass). Only the CPU device with f32 or
 //! f64 runs the custom ops; other devices and dtypes fall back to candle's `conv2d`.
