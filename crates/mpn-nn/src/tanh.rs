@@ -185,7 +185,7 @@ fn tanh_grad_in_place(g: &mut [f32], t: &[f32]) {
     }
 }
 
-/// `f` over `xs` in pieces of [`PIECE`] on the [`pool`], `start` the offset of each piece.
+/// `f(offset, piece)` over `xs` in pieces of [`PIECE`] on the [`pool`].
 fn in_pieces(xs: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync) -> candle_core::Result<()> {
     if xs.len() <= PIECE {
         f(0, xs);

@@ -33,7 +33,8 @@ pub trait ImageEncoder {
 pub enum Activation {
     /// `max(x, 0)`.
     Relu,
-    /// `tanh(x)`, in `(−1, 1)` like the normalised image ([`mpn_nn::tanh`]: candle's values, vectorised).
+    /// `tanh(x)`, in `(−1, 1)` like the normalised image ([`mpn_nn::tanh`]: candle's
+    /// values, vectorised).
     Tanh,
     /// `1 / (1 + e^{−x})`.
     Sigmoid,

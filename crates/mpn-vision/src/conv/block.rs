@@ -106,17 +106,20 @@ impl BlockOp {
                 };
                 images_product(w1, &self.cols1(x_c, bc), bc, n, true, h_c)?;
                 let cols2 = self.cols2(h_c, x_c, bc);
-                match (film, pre_c) {
+                let f_c = film.map(|f| &f[b0 * 2 * c..(b0 + bc) * 2 * c]);
+                match (f_c, pre_c) {
+                    // Kept for the backward pass: the output before FiLM, then FiLM'd.
                     (Some(f), Some(pre_c)) => {
                         images_product(w2, &cols2, bc, n, true, pre_c)?;
                         out_c.copy_from_slice(pre_c);
-                        film_in_place(out_c, &f[b0 * 2 * c..(b0 + bc) * 2 * c], c, n);
+                        film_in_place(out_c, f, c, n);
                     }
-                    (Some(f), None) => {
+                    (f, _) => {
                         images_product(w2, &cols2, bc, n, true, out_c)?;
-                        film_in_place(out_c, &f[b0 * 2 * c..(b0 + bc) * 2 * c], c, n);
+                        if let Some(f) = f {
+                            film_in_place(out_c, f, c, n);
+                        }
                     }
-                    (None, _) => images_product(w2, &cols2, bc, n, true, out_c)?,
                 }
                 Ok(())
             })?;
@@ -168,10 +171,9 @@ impl BlockOp {
         let (w1t, w2t) = (Mat::rows(&w1t, r1, c, c), Mat::rows(&w2t, r2 + rs, c, c));
         let mut dx = pool::zeroed::<T>(if want_x { b * img } else { 0 });
         let dx_chunks = optional_chunks(&mut dx, chunk * img, n_chunks);
-        let film = film.map(|f| f.detach().contiguous()).transpose()?;
         let ts: Vec<Tensor> = [x, h, y, dy]
             .into_iter()
-            .chain(film.as_ref())
+            .chain(film)
             .map(|t| t.detach().contiguous())
             .collect::<candle_core::Result<_>>()?;
         let guards: Vec<_> = ts.iter().map(Tensor::storage_and_layout).collect();

@@ -390,15 +390,8 @@ fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
         };
         let ours = residual_block(&x, wt)?;
         // Without any gradient tracked (evaluation) `h` lives per chunk only: same values.
-        let plain = wt_detached(&[
-            w1.clone(),
-            b1.clone(),
-            w2.clone(),
-            b2.clone(),
-            ws.clone(),
-            bs.clone(),
-        ])?;
-        let untracked = residual_block(&x.detach(), plain.as_weights())?;
+        let plain = [&w1, &b1, &w2, &b2, &ws, &bs].map(|v| v.detach());
+        let untracked = residual_block(&x.detach(), block_weights(plain.each_ref()))?;
         assert_eq!(rel_diff(&ours, &untracked), 0.0, "untracked forward");
         // Reference: candle's own conv2d, bias, ReLU and sum.
         let hh = x
@@ -463,7 +456,7 @@ fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
 
 #[test]
 fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()> {
-    use mpn_vision::conv::{residual_block, residual_block_film, BlockWeights};
+    use mpn_vision::conv::{residual_block, residual_block_film};
     let dev = Device::Cpu;
     // The last case has enough images for several chunks per thread.
     for (b, c_in, c, h, w) in [(5, 4, 6, 9, 8), (1, 2, 3, 1, 2), (40, 4, 16, 24, 24)] {
@@ -479,14 +472,7 @@ fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()>
         .into_iter()
         .map(|s| Var::randn(0f32, 0.5, s, &dev))
         .collect::<candle_core::Result<_>>()?;
-        let wt = BlockWeights {
-            w1: &ws[0],
-            b1: &ws[1],
-            w2: &ws[2],
-            b2: &ws[3],
-            ws: &ws[4],
-            bs: &ws[5],
-        };
+        let wt = block_weights(std::array::from_fn(|i| ws[i].as_tensor()));
         let film = Var::randn(0f32, 0.5, (b, 2 * c), &dev)?;
         let ours = residual_block_film(&x, wt, Some(&film))?;
         // Reference: the block, then FiLM as candle's broadcast ops.
@@ -496,9 +482,10 @@ fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()>
         let theirs = y.broadcast_mul(&gamma)?.broadcast_add(&beta)?;
         assert_eq!(rel_diff(&ours, &theirs), 0.0, "forward ({b}, {c_in}, {c})");
         // Without any gradient tracked (evaluation) the op takes its in-place path.
+        let plain_ws: [Tensor; 6] = std::array::from_fn(|i| ws[i].detach());
         let plain = residual_block_film(
             &x.detach(),
-            wt_detached(&ws)?.as_weights(),
+            block_weights(plain_ws.each_ref()),
             Some(&film.detach()),
         )?;
         assert_eq!(rel_diff(&ours, &plain), 0.0, "untracked forward");
@@ -533,25 +520,15 @@ fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()>
     Ok(())
 }
 
-/// Detached copies of a block's six weights.
-struct Detached(Vec<Tensor>);
-
-impl Detached {
-    fn as_weights(&self) -> mpn_vision::conv::BlockWeights<'_> {
-        let t = &self.0;
-        mpn_vision::conv::BlockWeights {
-            w1: &t[0],
-            b1: &t[1],
-            w2: &t[2],
-            b2: &t[3],
-            ws: &t[4],
-            bs: &t[5],
-        }
+/// A block's six weights in the order w1, b1, w2, b2, ws, bs.
+fn block_weights(t: [&Tensor; 6]) -> mpn_vision::conv::BlockWeights<'_> {
+    let [w1, b1, w2, b2, ws, bs] = t;
+    mpn_vision::conv::BlockWeights {
+        w1,
+        b1,
+        w2,
+        b2,
+        ws,
+        bs,
     }
-}
-
-fn wt_detached(ws: &[Var]) -> candle_core::Result<Detached> {
-    Ok(Detached(
-        ws.iter().map(|v| v.as_tensor().detach()).collect(),
-    ))
 }
