@@ -169,20 +169,37 @@ pub fn project(cam: &CameraConfig, p: [f64; 3]) -> Option<(f32, f32)> {
     (u >= 0.0 && u < f.w && v >= 0.0 && v < f.h).then_some((u as f32, v as f32))
 }
 
+/// One part of a [`Solid`].
+struct Part {
+    pose: Pose,
+    shape: SharedShape,
+    /// The part's own bounding box, for cuboids only (the bowls' walls and square floors,
+    /// the cube): their ray casts are exact, so a pixel that cannot see the box cannot see
+    /// the part. A cylinder's ray cast (GJK) can report hits millimetres outside its
+    /// box, so cylinders are tested wherever their solid is.
+    cull: Option<Aabb>,
+}
+
 /// Something the renderer draws: parts of one albedo, tested only when a ray hits their
-/// common bounding box.
+/// common bounding box, and each part only for the pixels that can see its own box.
 struct Solid {
     aabb: Aabb,
-    parts: Vec<(Pose, SharedShape)>,
+    parts: Vec<Part>,
     albedo: [f64; 3],
 }
 
 impl Solid {
     fn new(parts: Vec<(Pose, SharedShape)>, rgb: [u8; 3]) -> Solid {
         let mut aabb = Aabb::new_invalid();
-        for (pose, s) in &parts {
-            aabb.merge(&s.compute_aabb(pose));
-        }
+        let parts: Vec<_> = parts
+            .into_iter()
+            .map(|(pose, shape)| {
+                let own = shape.compute_aabb(&pose);
+                aabb.merge(&own);
+                let cull = shape.as_cuboid().is_some().then_some(own);
+                Part { pose, shape, cull }
+            })
+            .collect();
         Solid {
             aabb,
             parts,
@@ -267,24 +284,40 @@ fn render_solids(solids: &[Solid], cam: &CameraConfig) -> RgbImage {
     ];
     let origin = Vector::new(f.eye.x as f32, f.eye.y as f32, f.eye.z as f32);
     let rects: Vec<PixelRect> = solids.iter().map(|s| f.pixel_rect(&s.aabb)).collect();
+    // A round bowl is 25 parts, of which a pixel's ray can meet only the few whose boxes
+    // it sees: the others are skipped before their ray casts.
+    let part_rects: Vec<Vec<Option<PixelRect>>> = solids
+        .iter()
+        .map(|s| {
+            s.parts
+                .iter()
+                .map(|p| p.cull.map(|a| f.pixel_rect(&a)))
+                .collect()
+        })
+        .collect();
     let shade = |albedo: &[f64; 3], n: Vector3<f64>| -> Rgb<u8> {
         let k = ambient + (1.0 - ambient) * n.dot(&light).max(0.0);
         Rgb(std::array::from_fn(|i| {
             (albedo[i] * k).round().clamp(0.0, 255.0) as u8
         }))
     };
+    // The table top is flat: one shade for all of it.
+    let table_px = shade(&table, Vector3::z());
     for j in 0..cam.height {
         for i in 0..cam.width {
             let d = f.ray_dir(i, j);
             let ray = Ray::new(origin, Vector::new(d.x as f32, d.y as f32, d.z as f32));
             let mut best = f32::MAX;
             let mut hit: Option<(usize, Vector)> = None;
-            for (bi, (b, r)) in solids.iter().zip(&rects).enumerate() {
+            for (bi, ((b, r), prs)) in solids.iter().zip(&rects).zip(&part_rects).enumerate() {
                 if !r.contains(i, j) || b.aabb.cast_local_ray(&ray, best, true).is_none() {
                     continue;
                 }
-                for (pose, s) in &b.parts {
-                    if let Some(h) = s.cast_ray_and_get_normal(pose, &ray, best, true) {
+                for (p, pr) in b.parts.iter().zip(prs) {
+                    if pr.as_ref().is_some_and(|r| !r.contains(i, j)) {
+                        continue;
+                    }
+                    if let Some(h) = p.shape.cast_ray_and_get_normal(&p.pose, &ray, best, true) {
                         best = h.time_of_impact;
                         hit = Some((bi, h.normal));
                     }
@@ -301,7 +334,7 @@ fn render_solids(solids: &[Solid], cam: &CameraConfig) -> RgbImage {
                 let t = -f.eye.z / d.z;
                 let p = f.eye + d * t;
                 if p.x >= TABLE_X.0 && p.x <= TABLE_X.1 && p.y >= TABLE_Y.0 && p.y <= TABLE_Y.1 {
-                    shade(&table, Vector3::z())
+                    table_px
                 } else {
                     Rgb(BACKGROUND_RGB)
                 }
@@ -427,6 +460,52 @@ mod tests {
                 }
             }
             prop_assert!(seen > 0, "the box is in view");
+        }
+    }
+
+    /// What skipping parts by their own rectangles relies on: a cuboid part's ray cast
+    /// hits only from pixels inside the part's rectangle (checked on every pixel of sampled
+    /// scenes, three image sizes), and parts of other shapes are never skipped.
+    #[test]
+    fn cuboid_parts_are_hit_only_from_pixels_in_their_rects() {
+        let spec = crate::SceneSpec::default();
+        for seed in 0..12 {
+            let scene = crate::sample_scene(seed, &spec).unwrap();
+            let solids = solids_of_bowls(&scene);
+            for size in [48u32, 96, 128] {
+                let cam = CameraConfig {
+                    width: size,
+                    height: size,
+                    ..CameraConfig::default()
+                };
+                let f = Frame::new(&cam).unwrap();
+                let origin = Vector::new(f.eye.x as f32, f.eye.y as f32, f.eye.z as f32);
+                let mut hits = 0;
+                for part in solids.iter().flat_map(|s| &s.parts) {
+                    let Some(aabb) = part.cull else {
+                        assert!(part.shape.as_cuboid().is_none());
+                        continue;
+                    };
+                    assert!(part.shape.as_cuboid().is_some());
+                    let rect = f.pixel_rect(&aabb);
+                    for j in 0..size {
+                        for i in 0..size {
+                            let d = f.ray_dir(i, j);
+                            let ray =
+                                Ray::new(origin, Vector::new(d.x as f32, d.y as f32, d.z as f32));
+                            if part
+                                .shape
+                                .cast_ray(&part.pose, &ray, f32::MAX, true)
+                                .is_some()
+                            {
+                                hits += 1;
+                                assert!(rect.contains(i, j), "seed {seed}, {size} px: ({i}, {j})");
+                            }
+                        }
+                    }
+                }
+                assert!(hits > 0, "seed {seed}: the walls are in view");
+            }
         }
     }
 }
