@@ -124,10 +124,8 @@ impl Frame {
     /// bounding rectangle (widened by a pixel against rounding) cannot see the box. A box
     /// reaching behind the camera gets every pixel.
     fn pixel_rect(&self, aabb: &Aabb) -> PixelRect {
-        let mut r = PixelRect {
-            lo: [f64::INFINITY; 2],
-            hi: [f64::NEG_INFINITY; 2],
-        };
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
         for c in aabb.vertices() {
             let uv = self.image_coords(Vector3::new(c.x as f64, c.y as f64, c.z as f64));
             // Pixel `(i, j)`'s ray passes through `(u, v) = (i + ½, j + ½)`.
@@ -135,27 +133,62 @@ impl Frame {
                 .map(|(u, v)| (u - 0.5, v - 0.5))
                 .filter(|(i, j)| i.is_finite() && j.is_finite())
             else {
-                return PixelRect {
-                    lo: [f64::NEG_INFINITY; 2],
-                    hi: [f64::INFINITY; 2],
-                };
+                return PixelRect::EVERY;
             };
-            r.lo = [r.lo[0].min(i.floor() - 1.0), r.lo[1].min(j.floor() - 1.0)];
-            r.hi = [r.hi[0].max(i.ceil() + 1.0), r.hi[1].max(j.ceil() + 1.0)];
+            lo = [lo[0].min(i.floor() - 1.0), lo[1].min(j.floor() - 1.0)];
+            hi = [hi[0].max(i.ceil() + 1.0), hi[1].max(j.ceil() + 1.0)];
         }
-        r
+        // Whole numbers (or ±∞ for no corner, which `as` saturates): exact as integers.
+        PixelRect {
+            lo: lo.map(|v| v as i64),
+            hi: hi.map(|v| v as i64),
+        }
     }
 }
 
 /// The pixels `lo ≤ (i, j) ≤ hi` whose rays can meet a box (see [`Frame::pixel_rect`]).
+#[derive(Clone, Copy, Debug)]
 struct PixelRect {
-    lo: [f64; 2],
-    hi: [f64; 2],
+    lo: [i64; 2],
+    hi: [i64; 2],
 }
 
 impl PixelRect {
+    /// Every pixel.
+    const EVERY: PixelRect = PixelRect {
+        lo: [i64::MIN; 2],
+        hi: [i64::MAX; 2],
+    };
+
+    /// The smallest rectangle holding all of `rects` (an empty one for none).
+    fn union(rects: &[PixelRect]) -> PixelRect {
+        rects.iter().fold(
+            PixelRect {
+                lo: [i64::MAX; 2],
+                hi: [i64::MIN; 2],
+            },
+            |u, r| PixelRect {
+                lo: [u.lo[0].min(r.lo[0]), u.lo[1].min(r.lo[1])],
+                hi: [u.hi[0].max(r.hi[0]), u.hi[1].max(r.hi[1])],
+            },
+        )
+    }
+
+    /// The columns and rows of a `width × height` image inside the rectangle.
+    fn clip(&self, width: u32, height: u32) -> (std::ops::Range<u32>, std::ops::Range<u32>) {
+        let axis = |lo: i64, hi: i64, n: u32| {
+            let start = lo.clamp(0, i64::from(n));
+            let end = hi.saturating_add(1).clamp(start, i64::from(n));
+            start as u32..end as u32
+        };
+        (
+            axis(self.lo[0], self.hi[0], width),
+            axis(self.lo[1], self.hi[1], height),
+        )
+    }
+
     fn contains(&self, i: u32, j: u32) -> bool {
-        let (i, j) = (i as f64, j as f64);
+        let (i, j) = (i64::from(i), i64::from(j));
         i >= self.lo[0] && i <= self.hi[0] && j >= self.lo[1] && j <= self.hi[1]
     }
 }
@@ -265,23 +298,13 @@ pub fn render(scene: &Scene, cam: &CameraConfig) -> RgbImage {
 
 /// [`render`] for any solids above the table.
 fn render_solids(solids: &[Solid], cam: &CameraConfig) -> RgbImage {
-    let mut img = RgbImage::from_pixel(cam.width, cam.height, Rgb(BACKGROUND_RGB));
     let Some(f) = Frame::new(cam) else {
-        return img;
+        return RgbImage::from_pixel(cam.width, cam.height, Rgb(BACKGROUND_RGB));
     };
-    let light = Vector3::from(cam.light_dir)
-        .try_normalize(1e-12)
-        .unwrap_or_else(Vector3::z);
-    let ambient = if cam.ambient.is_finite() {
-        cam.ambient.clamp(0.0, 1.0)
-    } else {
-        0.35
-    };
-    let table = [
-        TABLE_RGB[0] as f64,
-        TABLE_RGB[1] as f64,
-        TABLE_RGB[2] as f64,
-    ];
+    let shading = Shading::new(cam);
+    // A pixel outside every solid's rectangle sees the empty table: start from that image
+    // and cast rays only inside the rectangles.
+    let mut img = empty_table(cam, &f, &shading);
     let origin = Vector::new(f.eye.x as f32, f.eye.y as f32, f.eye.z as f32);
     let rects: Vec<PixelRect> = solids.iter().map(|s| f.pixel_rect(&s.aabb)).collect();
     // A round bowl is 25 parts, of which a pixel's ray can meet only the few whose boxes
@@ -295,16 +318,12 @@ fn render_solids(solids: &[Solid], cam: &CameraConfig) -> RgbImage {
                 .collect()
         })
         .collect();
-    let shade = |albedo: &[f64; 3], n: Vector3<f64>| -> Rgb<u8> {
-        let k = ambient + (1.0 - ambient) * n.dot(&light).max(0.0);
-        Rgb(std::array::from_fn(|i| {
-            (albedo[i] * k).round().clamp(0.0, 255.0) as u8
-        }))
-    };
-    // The table top is flat: one shade for all of it.
-    let table_px = shade(&table, Vector3::z());
-    for j in 0..cam.height {
-        for i in 0..cam.width {
+    let (cols, rows) = PixelRect::union(&rects).clip(cam.width, cam.height);
+    for j in rows {
+        for i in cols.clone() {
+            if !rects.iter().any(|r| r.contains(i, j)) {
+                continue;
+            }
             let d = f.ray_dir(i, j);
             let ray = Ray::new(origin, Vector::new(d.x as f32, d.y as f32, d.z as f32));
             let mut best = f32::MAX;
@@ -323,27 +342,89 @@ fn render_solids(solids: &[Solid], cam: &CameraConfig) -> RgbImage {
                     }
                 }
             }
-            // The table top is the plane z = 0.
-            let px = if let Some((bi, n)) = hit {
+            // No hit: the pixel keeps the empty table's colour.
+            if let Some((bi, n)) = hit {
                 let mut n = Vector3::new(n.x as f64, n.y as f64, n.z as f64);
                 if n.dot(&d) > 0.0 {
                     n = -n;
                 }
-                shade(&solids[bi].albedo, n)
-            } else if d.z < 0.0 {
-                let t = -f.eye.z / d.z;
-                let p = f.eye + d * t;
-                if p.x >= TABLE_X.0 && p.x <= TABLE_X.1 && p.y >= TABLE_Y.0 && p.y <= TABLE_Y.1 {
-                    table_px
-                } else {
-                    Rgb(BACKGROUND_RGB)
-                }
-            } else {
-                Rgb(BACKGROUND_RGB)
-            };
-            img.put_pixel(i, j, px);
+                img.put_pixel(i, j, shading.shade(&solids[bi].albedo, n));
+            }
         }
     }
+    img
+}
+
+/// The camera's light and ambient fraction: Lambertian shading
+/// `albedo · (ambient + (1 − ambient) · max(0, n·l))`.
+struct Shading {
+    light: Vector3<f64>,
+    ambient: f64,
+}
+
+impl Shading {
+    fn new(cam: &CameraConfig) -> Shading {
+        let light = Vector3::from(cam.light_dir)
+            .try_normalize(1e-12)
+            .unwrap_or_else(Vector3::z);
+        let ambient = if cam.ambient.is_finite() {
+            cam.ambient.clamp(0.0, 1.0)
+        } else {
+            0.35
+        };
+        Shading { light, ambient }
+    }
+
+    fn shade(&self, albedo: &[f64; 3], n: Vector3<f64>) -> Rgb<u8> {
+        let k = self.ambient + (1.0 - self.ambient) * n.dot(&self.light).max(0.0);
+        Rgb(std::array::from_fn(|i| {
+            (albedo[i] * k).round().clamp(0.0, 255.0) as u8
+        }))
+    }
+}
+
+/// Cameras whose empty-table image each thread keeps (evaluation, data generation and the
+/// reports use one or two).
+const EMPTY_TABLE_CACHE: usize = 4;
+
+thread_local! {
+    static EMPTY_TABLES: std::cell::RefCell<Vec<(CameraConfig, RgbImage)>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// What the camera sees with nothing on the table: the table top (the plane z = 0 within
+/// the table's extent, one flat shade) and the background. It depends on the camera only,
+/// so each thread keeps it for the last few cameras.
+fn empty_table(cam: &CameraConfig, f: &Frame, shading: &Shading) -> RgbImage {
+    let cached = EMPTY_TABLES.with(|c| {
+        c.borrow()
+            .iter()
+            .find(|(k, _)| k == cam)
+            .map(|(_, img)| img.clone())
+    });
+    if let Some(img) = cached {
+        return img;
+    }
+    let table = TABLE_RGB.map(f64::from);
+    let table_px = shading.shade(&table, Vector3::z());
+    let img = RgbImage::from_fn(cam.width, cam.height, |i, j| {
+        let d = f.ray_dir(i, j);
+        if d.z < 0.0 {
+            let t = -f.eye.z / d.z;
+            let p = f.eye + d * t;
+            if p.x >= TABLE_X.0 && p.x <= TABLE_X.1 && p.y >= TABLE_Y.0 && p.y <= TABLE_Y.1 {
+                return table_px;
+            }
+        }
+        Rgb(BACKGROUND_RGB)
+    });
+    EMPTY_TABLES.with(|c| {
+        let mut c = c.borrow_mut();
+        if c.len() >= EMPTY_TABLE_CACHE {
+            c.remove(0);
+        }
+        c.push((cam.clone(), img.clone()));
+    });
     img
 }
 
@@ -460,6 +541,27 @@ mod tests {
                 }
             }
             prop_assert!(seen > 0, "the box is in view");
+        }
+    }
+
+    /// Renders that start from a kept empty-table image equal the first render with each
+    /// camera, whichever cameras were kept or evicted in between.
+    #[test]
+    fn kept_empty_tables_give_the_images_of_fresh_ones() {
+        let scene = crate::sample_scene(3, &crate::SceneSpec::default()).unwrap();
+        let cams: Vec<CameraConfig> = (0..EMPTY_TABLE_CACHE as u32 + 2)
+            .map(|k| CameraConfig {
+                width: 40 + 8 * k,
+                height: 36 + 4 * k,
+                ambient: 0.2 + 0.1 * f64::from(k),
+                ..CameraConfig::default()
+            })
+            .collect();
+        let fresh: Vec<RgbImage> = cams.iter().map(|c| render(&scene, c)).collect();
+        for round in 0..2 {
+            for (c, img) in cams.iter().zip(&fresh).rev() {
+                assert!(render(&scene, c) == *img, "round {round}, {c:?}");
+            }
         }
     }
 
