@@ -567,18 +567,28 @@ mod tests {
 
     /// What skipping parts by their own rectangles relies on: a cuboid part's ray cast
     /// hits only from pixels inside the part's rectangle (checked on every pixel of sampled
-    /// scenes, three image sizes), and parts of other shapes are never skipped.
+    /// scenes, three image sizes, the training camera and an oblique one), and parts of
+    /// other shapes are never skipped.
     #[test]
     fn cuboid_parts_are_hit_only_from_pixels_in_their_rects() {
         let spec = crate::SceneSpec::default();
+        let oblique = CameraConfig {
+            eye: [-0.1, -0.5, 0.8],
+            up: [0.0, 0.0, 1.0],
+            fov_y_deg: 55.0,
+            ..CameraConfig::default()
+        };
         for seed in 0..12 {
             let scene = crate::sample_scene(seed, &spec).unwrap();
             let solids = solids_of_bowls(&scene);
-            for size in [48u32, 96, 128] {
+            for (size, view) in [48u32, 96, 128]
+                .into_iter()
+                .flat_map(|s| [(s, CameraConfig::default()), (s, oblique.clone())])
+            {
                 let cam = CameraConfig {
                     width: size,
                     height: size,
-                    ..CameraConfig::default()
+                    ..view
                 };
                 let f = Frame::new(&cam).unwrap();
                 let origin = Vector::new(f.eye.x as f32, f.eye.y as f32, f.eye.z as f32);
