@@ -286,9 +286,10 @@ pub(crate) fn render_state(
 }
 
 /// Renders the scene (table and bowls; the arm and the cube are not drawn:
-/// [`crate::World::render`] draws them too) by casting one ray per pixel against the bowls'
-/// parry shapes (each bowl's parts are tested only when the ray hits the bowl's bounding
-/// box) and the table plane, with Lambertian shading
+/// [`crate::World::render`] draws them too) as one ray per pixel against the bowls' parry
+/// shapes and the table plane would: rays are cast only from pixels that can see a bowl's
+/// bounding box, each box-shaped part only from pixels that can see its own box, and every
+/// other pixel takes the camera's empty-table image. Lambertian shading
 /// `albedo · (ambient + (1 − ambient) · max(0, n·l))`. Deterministic: same scene and
 /// camera, same bytes. A degenerate camera (zero-length view axis, `up` parallel to it,
 /// bad field of view) gives a background-coloured image.

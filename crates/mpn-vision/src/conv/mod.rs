@@ -19,25 +19,27 @@
 //!
 //! Chunks hold about [`CHUNK_BYTES`] of columns, so the column matrix stays in the core's L2
 //! cache, and there are at least two per thread. They run on candle's own CPU thread pool
-//! (the one its element-wise ops use, as [`mpn_nn::pool`]), each chunk's products single-threaded through the
-//! `gemm` crate, which gives the same sums bit for bit as candle's matmul. The columns are
-//! recomputed in the backward pass instead of being stored, so the op keeps no large
-//! buffers alive; none of the
-//! intermediates enters candle's autograd graph (whose accumulation would add passes over
-//! them). The gradients themselves are not differentiable again (first order only).
+//! (the one its element-wise ops use, as [`mpn_nn::pool`]), each chunk's products
+//! single-threaded through the `gemm` crate, which gives the same sums bit for bit as
+//! candle's matmul. The columns are recomputed in the backward pass instead of being
+//! stored, so the op keeps no large buffers alive; none of the intermediates enters
+//! candle's autograd graph (whose accumulation would add passes over them). The gradients
+//! themselves are not differentiable again (first order only).
 //!
 //! [`conv2d_fused`] (one input, bias, optional ReLU) and [`conv2d`] (candle's signature) are
 //! the one-input cases. [`residual_block`] runs a whole residual block — conv1 + ReLU, then
 //! conv2 + 1×1 shortcut + biases + ReLU as one stacked matmul — per chunk in one op, keeping
-//! `h` for its backward pass when a gradient is tracked; [`residual_block_film`] also applies FiLM inside the op, on
-//! each chunk while it is in cache. [`Im2Col`] and [`Col2Im`] are also exposed as differentiable custom
-//! ops on the whole batch (each the other's backward pass). Only the CPU device with f32 or
-//! f64 runs the custom ops; other devices and dtypes fall back to candle's `conv2d`.
+//! `h` for its backward pass when a gradient is tracked; [`residual_block_film`] also
+//! applies FiLM inside the op, on each chunk while it is in cache. [`Im2Col`] and
+//! [`Col2Im`] are also exposed as differentiable custom ops on the whole batch (each the
+//! other's backward pass). Only the CPU device with f32 or f64 runs the custom ops; other
+//! devices and dtypes fall back to candle's `conv2d`.
 //!
 //! Files: `im2col` (geometry and the column kernels), `chunk` (batch chunks and the layout
-//! changes between matmul results and images), `gemm` (the products), `sum` ([`conv2d_sum`] and its one-input forms), `block`
-//! ([`residual_block`], [`residual_block_film`]), `cat` ([`cat_channels`]); this one holds the plumbing they share
-//! (element types, CPU slices, the dtype dispatch).
+//! changes between matmul results and images), `gemm` (the products), `sum`
+//! ([`conv2d_sum`] and its one-input forms), `block` ([`residual_block`],
+//! [`residual_block_film`]), `cat` ([`cat_channels`]); this one holds the plumbing they
+//! share (element types, CPU slices, the dtype dispatch).
 //!
 //! [`CustomOp2`]: candle_core::CustomOp2
 //! [`CustomOp3`]: candle_core::CustomOp3
