@@ -4,8 +4,8 @@
 //! fdlibm `tanhf` (through fdlibm's `expm1f`), a scalar function with branches on the range
 //! of its argument. [`tanhf`] below is the same arithmetic — every constant, operation and
 //! rounding in the same order — written without branches, each range's result computed and
-//! the right one selected, so that the loop over a tensor vectorises (and is compiled once
-//! more for AVX2, picked at run time). It gives glibc's result for every one of the 2³²
+//! the right one selected, so that the loop over a tensor vectorises (and is compiled again
+//! for AVX-512 and for AVX2, picked at run time). It gives glibc's result for every one of the 2³²
 //! `f32` inputs (checked exhaustively on this project's machines; the tests check a sample
 //! of every binade and the range boundaries), so a network whose activation is `tanh`
 //! computes the same values as before, on every machine, whatever its C library.
@@ -169,8 +169,10 @@ pub fn tanhf(x: f32) -> f32 {
     }
 }
 
-/// [`tanhf`] of every value, in place.
-#[multiversion::multiversion(targets("x86_64+avx2"))]
+/// [`tanhf`] of every value, in place. The AVX-512 version is taken only on CPUs with the
+/// Ice Lake set of AVX-512 extensions (multiversion's rule, which avoids the older parts
+/// whose clock drops under 512-bit code); the lanes compute the same bits on every path.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
 fn tanh_in_place(xs: &mut [f32]) {
     for v in xs.iter_mut() {
         *v = tanhf(*v);
