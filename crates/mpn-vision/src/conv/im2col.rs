@@ -367,11 +367,27 @@ mod tests {
         Ok(())
     }
 
-    /// The column matrix straight from the formula in [`Im2ColGeometry`]'s docs.
-    fn reference_cols(x: &[f64], b: usize, g: &Im2ColGeometry) -> Vec<f64> {
+    /// A random valid geometry (up to 3 channels, 9 × 10 pixels, 3 × 3 taps, stride 3 and
+    /// padding 2) and a batch size of 1–3; `None` when the draw is not a valid geometry.
+    fn random_geometry(rng: &mut ChaCha8Rng) -> Option<(Im2ColGeometry, usize)> {
+        let g = Im2ColGeometry {
+            channels: rng.random_range(1..=3),
+            height: rng.random_range(1..=9),
+            width: rng.random_range(1..=10),
+            kernel_h: rng.random_range(1..=3),
+            kernel_w: rng.random_range(1..=3),
+            stride: rng.random_range(1..=3),
+            padding: rng.random_range(0..=2),
+        };
+        g.check().is_ok().then(|| (g, rng.random_range(1..=3)))
+    }
+
+    /// Straight from the formula in [`Im2ColGeometry`]'s docs: `f(column-matrix index,
+    /// image index)` for every element of the column matrix of `b` images that lies inside
+    /// an image, rows in order, then images, then output pixels.
+    fn formula_pairs(g: &Im2ColGeometry, b: usize, mut f: impl FnMut(usize, usize)) {
         let (oh_n, ow_n) = (g.out_h(), g.out_w());
         let n = oh_n * ow_n;
-        let mut cols = vec![0.0; g.rows() * b * n];
         for r in 0..g.rows() {
             let (c, i, j) = (
                 r / (g.kernel_h * g.kernel_w),
@@ -388,13 +404,12 @@ mod tests {
                             let src = ((bi * g.channels + c) * g.height + ih - g.padding) * g.width
                                 + iw
                                 - g.padding;
-                            cols[r * b * n + bi * n + oh * ow_n + ow] = x[src];
+                            f(r * b * n + bi * n + oh * ow_n + ow, src);
                         }
                     }
                 }
             }
         }
-        cols
     }
 
     #[test]
@@ -403,23 +418,14 @@ mod tests {
         // both must match the per-element formula for every stride, padding and kernel.
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for _ in 0..200 {
-            let g = Im2ColGeometry {
-                channels: rng.random_range(1..=3),
-                height: rng.random_range(1..=9),
-                width: rng.random_range(1..=9),
-                kernel_h: rng.random_range(1..=3),
-                kernel_w: rng.random_range(1..=3),
-                stride: rng.random_range(1..=3),
-                padding: rng.random_range(0..=2),
-            };
-            if g.check().is_err() {
+            let Some((g, b)) = random_geometry(&mut rng) else {
                 continue;
-            }
-            let b = rng.random_range(1..=3);
+            };
             let x: Vec<f64> = (0..b * g.image_len())
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect();
-            let want = reference_cols(&x, b, &g);
+            let mut want = vec![0.0; g.rows() * b * g.pixels()];
+            formula_pairs(&g, b, |col, src| want[col] = x[src]);
             let t =
                 Tensor::from_slice(&x, (b, g.channels, g.height, g.width), &Device::Cpu).unwrap();
             let op = t.apply_op1(Im2Col(g)).unwrap().flatten_all().unwrap();
@@ -428,6 +434,31 @@ mod tests {
             let (cols, ones) = stacked.split_at(want.len());
             assert_eq!(cols, want.as_slice(), "{g:?}");
             assert!(ones.iter().all(|v| *v == 1.0));
+        }
+    }
+
+    #[test]
+    fn col2im_matches_the_formula_bit_for_bit() {
+        // Every column value added into its pixel, rows in order and each row's pixels in
+        // order, as the kernels add them: the same sums to the bit for every stride, width,
+        // padding and kernel, serial and parallel.
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        for _ in 0..300 {
+            let Some((g, b)) = random_geometry(&mut rng) else {
+                continue;
+            };
+            let cols: Vec<f32> = (0..g.rows() * b * g.pixels())
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            // For any one pixel, rows in order: the order in which col2im adds.
+            let mut want = vec![0f32; b * g.image_len()];
+            formula_pairs(&g, b, |col, dst| want[dst] += cols[col]);
+            for par in [false, true] {
+                let mut got = vec![0f32; want.len()];
+                col2im(&cols, b, &g, &mut got, par);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "{g:?}, par = {par}");
+            }
         }
     }
 
