@@ -5,10 +5,10 @@
 //! of its argument. [`tanhf`] below is the same arithmetic — every constant, operation and
 //! rounding in the same order — written without branches, each range's result computed and
 //! the right one selected, so that the loop over a tensor vectorises (and is compiled again
-//! for AVX-512 and for AVX2, picked at run time). It gives glibc's result for every one of the 2³²
-//! `f32` inputs (checked exhaustively on this project's machines; the tests check a sample
-//! of every binade and the range boundaries), so a network whose activation is `tanh`
-//! computes the same values as before, on every machine, whatever its C library.
+//! for AVX-512 and for AVX2, picked at run time). It gives glibc's result for every one of
+//! the 2³² `f32` inputs (checked exhaustively on this project's machines; the tests check a
+//! sample of every binade and the range boundaries), so a network whose activation is
+//! `tanh` computes the same values as before, on every machine, whatever its C library.
 //!
 //! The backward pass is candle's own formula for `tanh`, `0 − g·(t·t − 1)`, in one pass.
 

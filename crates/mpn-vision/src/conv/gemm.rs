@@ -2,10 +2,10 @@
 //!
 //! Each chunk of a batch already runs on a thread of its own (see `mpn_nn::pool`). candle's
 //! `matmul` would wrap every product in tensors, zero-fill a fresh result and split the
-//! product over the thread pool a second time; here the `gemm` crate (what candle's matmul calls) writes straight
-//! into the caller's buffer, one thread per product. For operands of the same strides the
-//! sums come out bit for bit as from candle's matmul: `gemm` blocks the reduction axis by
-//! its length alone (at these sizes), whatever the threading.
+//! product over the thread pool a second time; here the `gemm` crate (what candle's matmul
+//! calls) writes straight into the caller's buffer, one thread per product. For operands of
+//! the same strides the sums come out bit for bit as from candle's matmul: `gemm` blocks the
+//! reduction axis by its length alone (at these sizes), whatever the threading.
 
 use candle_core::Result;
 
