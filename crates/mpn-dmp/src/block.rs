@@ -11,8 +11,7 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, Layout, Result, WithDType};
 
-/// Time steps per chunk of the residual pass (see [`residual_runs`]).
-const STEPS: usize = 8;
+use crate::residual::Residual;
 
 /// Trajectory elements (T · nb · D) a block may hold: enough that the two products per block
 /// amortize their call overhead, few enough that a block's forward product and its target
@@ -62,7 +61,7 @@ pub(crate) struct Outputs<'a, T> {
 }
 
 /// Runs block `[b0, b0 + nb)` of the batch.
-pub(crate) fn run<T: WithDType>(
+pub(crate) fn run<T: Residual>(
     x: &Inputs<'_, T>,
     b0: usize,
     nb: usize,
@@ -77,14 +76,7 @@ pub(crate) fn run<T: WithDType>(
     let pred = forward_product(x.op_t, &inputs, 0, t, n, kp)?;
     let mut pred = T::cpu_storage_data(pred)?;
     let target = &x.target[b0 * t * d..(b0 + nb) * t * d];
-    // The robot's 7 DOFs (and its neighbours) get a kernel with D known at compile time.
-    match d {
-        5 => residual_runs::<T, 5>(&mut pred, target, x.scale, t, out.sums),
-        6 => residual_runs::<T, 6>(&mut pred, target, x.scale, t, out.sums),
-        7 => residual_runs::<T, 7>(&mut pred, target, x.scale, t, out.sums),
-        8 => residual_runs::<T, 8>(&mut pred, target, x.scale, t, out.sums),
-        _ => residual(&mut pred, target, x.scale, t, d, out.sums),
-    }
+    T::residual_pass(&mut pred, target, x.scale, t, out.sums);
     let Some((dy0, dg, dw)) = out.grads.as_mut() else {
         return Ok(());
     };
@@ -153,127 +145,6 @@ fn operator_rows<T: WithDType>(y0: &[T], g: &[T], w: &[T], k: usize) -> Vec<T> {
     out
 }
 
-/// Overwrites `pred` (T, nb·D) with `scale_d · (pred − target)` and stores Σ_t (pred −
-/// target)² per row in `sums` (nb·D). `target` is (nb, T, D).
-///
-/// Squares are summed per row in `T` in two accumulators, one for even and one for odd
-/// steps, each in step order, then the two in f64: a fixed order that no block size or
-/// thread count changes.
-fn residual<T: WithDType>(
-    pred: &mut [T],
-    target: &[T],
-    scale: &[T],
-    t: usize,
-    d: usize,
-    sums: &mut [f64],
-) {
-    let n = sums.len();
-    // [even steps | odd steps], one accumulator per row each.
-    let mut acc = vec![T::zero(); 2 * n];
-    for (ti, row) in pred.chunks_exact_mut(n).enumerate() {
-        let parity = (ti % 2) * n;
-        for (bi, p) in row.chunks_exact_mut(d).enumerate() {
-            let y = &target[(bi * t + ti) * d..(bi * t + ti + 1) * d];
-            let a = &mut acc[parity + bi * d..parity + (bi + 1) * d];
-            for (((p, &y), a), &c) in p.iter_mut().zip(y).zip(a).zip(scale) {
-                let e = *p - y;
-                *a += e * e;
-                *p = c * e;
-            }
-        }
-    }
-    for (j, s) in sums.iter_mut().enumerate() {
-        *s = acc[j].to_f64() + acc[n + j].to_f64();
-    }
-}
-
-/// [`residual`] for 5 ≤ D ≤ 8 DOFs known at compile time, with the same arithmetic and
-/// summation order (so the same bits): each (step, batch element) run of D values is two
-/// 4-lane vectors at offsets 0 and D − 4, which overlap for D < 8 (the overlapping lanes of
-/// the second are left out of the sums and store the same value twice).
-///
-/// The loop takes [`STEPS`] steps of every batch element in turn, so those rows of `pred`
-/// stay in the L1 cache while each batch element's target is read as its own stream, and
-/// the even/odd accumulators of a batch element stay in registers for those steps.
-fn residual_runs<T: WithDType, const D: usize>(
-    pred: &mut [T],
-    target: &[T],
-    scale: &[T],
-    t: usize,
-    sums: &mut [f64],
-) {
-    let n = sums.len();
-    let nb = n / D;
-    let hi = D - 4;
-    let c = [lanes4(scale, 0), lanes4(scale, hi)];
-    // Per batch element: [even steps, odd steps] × [low, high vector].
-    let mut acc = vec![[[T::zero(); 4]; 4]; nb];
-    for (t0, rows) in (0..t).step_by(STEPS).zip(pred.chunks_mut(STEPS * n)) {
-        let steps = STEPS.min(t - t0);
-        for (bi, a) in acc.iter_mut().enumerate() {
-            let y = &target[(bi * t + t0) * D..(bi * t + t0 + steps) * D];
-            let (mut even, mut odd) = ([a[0], a[1]], [a[2], a[3]]);
-            let pairs = y.chunks_exact(2 * D);
-            let tail = pairs.remainder();
-            let mut at = bi * D;
-            for y in pairs {
-                residual_run::<T, D>(&mut rows[at..at + D], &y[..D], &c, &mut even);
-                at += n;
-                residual_run::<T, D>(&mut rows[at..at + D], &y[D..], &c, &mut odd);
-                at += n;
-            }
-            if !tail.is_empty() {
-                residual_run::<T, D>(&mut rows[at..at + D], tail, &c, &mut even);
-            }
-            *a = [even[0], even[1], odd[0], odd[1]];
-        }
-    }
-    for (a, row_sums) in acc.iter().zip(sums.chunks_exact_mut(D)) {
-        for (j, s) in row_sums.iter_mut().enumerate() {
-            let (v, lane) = if j < 4 { (0, j) } else { (1, j - hi) };
-            *s = a[v][lane].to_f64() + a[2 + v][lane].to_f64();
-        }
-    }
-}
-
-/// Four values of `x` from `at`.
-#[inline(always)]
-fn lanes4<T: WithDType>(x: &[T], at: usize) -> [T; 4] {
-    std::array::from_fn(|j| x[at + j])
-}
-
-/// One run of [`residual_runs`]: `p` (D values) becomes `c ⊙ (p − y)`, and `(p − y)²` is
-/// added to `acc`, lane by lane, without the second vector's lanes that repeat the first's.
-#[inline(always)]
-fn residual_run<T: WithDType, const D: usize>(
-    p: &mut [T],
-    y: &[T],
-    c: &[[T; 4]; 2],
-    acc: &mut [[T; 4]; 2],
-) {
-    let hi = D - 4;
-    let (p0, p1) = (lanes4(p, 0), lanes4(p, hi));
-    let (y0, y1) = (lanes4(y, 0), lanes4(y, hi));
-    let e0: [T; 4] = std::array::from_fn(|j| p0[j] - y0[j]);
-    let e1: [T; 4] = std::array::from_fn(|j| {
-        if j + hi >= 4 {
-            p1[j] - y1[j]
-        } else {
-            T::zero()
-        }
-    });
-    for j in 0..4 {
-        acc[0][j] += e0[j] * e0[j];
-        acc[1][j] += e1[j] * e1[j];
-    }
-    for j in 0..4 {
-        p[hi + j] = c[1][j] * (p1[j] - y1[j]);
-    }
-    for j in 0..4 {
-        p[j] = c[0][j] * e0[j];
-    }
-}
-
 /// The input gradients from `Gᵀ = A r` (K + 2, n) for an upstream gradient of 1, per row
 /// with `s = g − y0`: `∂y0 = G₀ − Σ_k G_{2+k} w_k`, `∂g = G₁ + Σ_k G_{2+k} w_k`,
 /// `∂w_k = s · G_{2+k}`.
@@ -325,38 +196,6 @@ pub(crate) fn test_values<T: WithDType>(seed: u32, n: usize, scale: f64) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The fixed-D kernel against the general one on the same data: same residual, same
-    /// sums, to the bit.
-    fn same_bits<T: WithDType, const D: usize>() {
-        for (nb, t) in [(1, 1), (1, 2), (3, 7), (2, 8), (4, 9), (3, 17), (5, 40)] {
-            let n = nb * D;
-            let pred: Vec<T> = test_values(1 + t as u32, t * n, 1.0);
-            let target: Vec<T> = test_values(2 + nb as u32, t * n, 1.0);
-            let scale: Vec<T> = test_values(3, D, 1.0);
-            let (mut p1, mut p2) = (pred.clone(), pred);
-            let (mut s1, mut s2) = (vec![0.0; n], vec![0.0; n]);
-            residual(&mut p1, &target, &scale, t, D, &mut s1);
-            residual_runs::<T, D>(&mut p2, &target, &scale, t, &mut s2);
-            let bits = |v: &[T]| v.iter().map(|x| x.to_f64().to_bits()).collect::<Vec<_>>();
-            assert_eq!(
-                bits(&p1),
-                bits(&p2),
-                "residual, D = {D}, nb = {nb}, T = {t}"
-            );
-            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&s1), bits(&s2), "sums, D = {D}, nb = {nb}, T = {t}");
-        }
-    }
-
-    #[test]
-    fn fixed_dof_kernels_equal_the_general_one() {
-        same_bits::<f32, 5>();
-        same_bits::<f32, 6>();
-        same_bits::<f32, 7>();
-        same_bits::<f32, 8>();
-        same_bits::<f64, 7>();
-    }
 
     #[test]
     fn blocks_are_powers_of_two_within_the_budget() {

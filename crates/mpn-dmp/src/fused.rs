@@ -26,6 +26,7 @@ use candle_core::{
 };
 
 use crate::block::{self, Inputs, Outputs};
+use crate::residual::Residual;
 use crate::schedule;
 
 /// `(y0 (B, D), g (B, D), w (B, D, K))` ↦ the scalar `Σ w_d (A x − target)² / N`.
@@ -77,7 +78,7 @@ impl RolloutMse {
     }
 
     /// Forward pass in dtype `T`: returns the loss and, if needed, stores the gradients.
-    fn forward<T: WithDType>(
+    fn forward<T: Residual>(
         &self,
         y0: (&CpuStorage, &Layout),
         g: (&CpuStorage, &Layout),
@@ -161,7 +162,7 @@ impl RolloutMse {
 
 /// Runs every block of `nb` batch elements, each writing its own rows of `sums` and (when
 /// not empty) of the three gradient buffers `grads`.
-fn run_blocks<T: WithDType>(
+fn run_blocks<T: Residual>(
     x: &Inputs<'_, T>,
     batch: usize,
     nb: usize,
@@ -263,7 +264,7 @@ mod tests {
     use super::*;
 
     /// Loss sums and gradients of one call with blocks of `nb` batch elements.
-    fn outputs<T: WithDType>(b: usize, d: usize, k: usize, t: usize, nb: usize) -> Vec<Vec<f64>> {
+    fn outputs<T: Residual>(b: usize, d: usize, k: usize, t: usize, nb: usize) -> Vec<Vec<f64>> {
         let v = block::test_values::<T>;
         let (op, op_t) = (v(1, (k + 2) * t, 1.0), v(2, (k + 2) * t, 1.0));
         let (op, op_t) = (T::to_cpu_storage_owned(op), T::to_cpu_storage_owned(op_t));

@@ -9,6 +9,7 @@ mod kernel;
 mod limit;
 mod loss;
 mod operator;
+mod residual;
 mod schedule;
 
 pub use config::DmpConfig;
