@@ -32,9 +32,10 @@ use crate::util::{create_parent, print_line, workspace_root};
 /// Arguments of `bench`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Also write the JSON to this file.
-    #[arg(long)]
-    json: Option<PathBuf>,
+    /// The figures are printed as one JSON line on stdout in any case; with FILE, also
+    /// written there (`--json` alone, as in `cargo xtask bench --json`, only prints).
+    #[arg(long, value_name = "FILE", num_args = 0..=1)]
+    json: Option<Option<PathBuf>>,
     /// Timed repetitions per micro-benchmark (medians are reported).
     #[arg(long, default_value_t = 20)]
     runs: usize,
@@ -283,10 +284,41 @@ pub fn run(a: Args) -> Result<()> {
         "threads": threads,
     });
     print_line(&out.to_string());
-    if let Some(path) = a.json {
+    if let Some(Some(path)) = a.json {
         create_parent(&path, "--json")?;
         mpn_data::atomic::write_atomic(&path, format!("{out}\n").as_bytes())
             .with_context(|| format!("--json: cannot write {}", path.display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::Args;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    /// `--json` alone only prints (the issue's `cargo xtask bench --json`); with a value it
+    /// names the file, and a flag after it is not taken for one.
+    #[test]
+    fn json_takes_an_optional_file() {
+        for (argv, file) in [
+            (&["--json"][..], None),
+            (&["--json", "--runs", "3"][..], None),
+            (&["--json", "b.json", "--runs", "3"][..], Some("b.json")),
+        ] {
+            let cli = Cli::try_parse_from(std::iter::once("bench").chain(argv.iter().copied()))
+                .unwrap_or_else(|e| panic!("{argv:?}: {e}"));
+            let Some(json) = cli.args.json else {
+                panic!("{argv:?}: --json not seen")
+            };
+            assert_eq!(json.as_deref(), file.map(std::path::Path::new), "{argv:?}");
+        }
+    }
 }
