@@ -36,7 +36,8 @@ pub struct Args {
     /// written there (`--json` alone, as in `cargo xtask bench --json`, only prints).
     #[arg(long, value_name = "FILE", num_args = 0..=1)]
     json: Option<Option<PathBuf>>,
-    /// Timed repetitions per micro-benchmark (medians are reported).
+    /// Timed repetitions per micro-benchmark, at least: each goes on until its timed runs
+    /// span half a second, after a warm-up (medians are reported).
     #[arg(long, default_value_t = 20)]
     runs: usize,
     /// Tensor device of the DMP, matmul, training-step and evaluation benchmarks (data
@@ -54,38 +55,50 @@ pub struct Args {
     no_full_eval: bool,
 }
 
-/// Median wall time of `f` in ms; waits for `dev` (a no-op on the CPU) so asynchronous
-/// GPU work is counted.
-fn median_ms(dev: &Device, runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
-    for _ in 0..3 {
-        f()?;
-    }
-    dev.synchronize()?;
-    let mut t = Vec::with_capacity(runs);
-    for _ in 0..runs.max(1) {
-        let s = Instant::now();
-        f()?;
-        dev.synchronize()?;
-        t.push(s.elapsed().as_secs_f64() * 1e3);
-    }
-    t.sort_by(f64::total_cmp);
-    Ok(t[t.len() / 2])
+/// Warm-up before timing: at least 3 runs (rounds) and this long.
+const WARM_UP_S: f64 = 0.2;
+
+/// Timed runs (rounds) go on past the `--runs` asked for until they span this long, so that
+/// sub-millisecond figures rest on hundreds of samples, not a few dozen.
+const TIMED_S: f64 = 0.5;
+
+/// Whether a loop that has done `done` runs since `since` may stop: `at_least` runs and
+/// `secs` seconds.
+fn enough(done: usize, at_least: usize, since: Instant, secs: f64) -> bool {
+    done >= at_least && since.elapsed().as_secs_f64() >= secs
 }
 
-/// Medians (ms) of each of `fs`, run round-robin on the CPU (3 warm-up rounds, then `runs`
-/// timed ones), so that a change in machine load shifts all of them together.
+/// Median wall time of `f` in ms (after a warm-up, at least `runs` runs and [`TIMED_S`]);
+/// waits for `dev` (a no-op on the CPU) so asynchronous GPU work is counted.
+fn median_ms(dev: &Device, runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    let mut m = interleaved_medians_ms(runs, &mut [&mut || {
+        f()?;
+        Ok(dev.synchronize()?)
+    }])?;
+    m.pop().context("no timings")
+}
+
+/// Medians (ms) of each of `fs`, run round-robin (warm-up rounds, then at least `runs` timed
+/// ones spanning [`TIMED_S`]), so that a change in machine load shifts all of them together.
 fn interleaved_medians_ms(
     runs: usize,
     fs: &mut [&mut dyn FnMut() -> Result<()>],
 ) -> Result<Vec<f64>> {
-    let mut t = vec![Vec::with_capacity(runs.max(1)); fs.len()];
-    for round in 0..runs.max(1) + 3 {
+    let start = Instant::now();
+    let mut warm = 0;
+    while !enough(warm, 3, start, WARM_UP_S) {
+        for f in fs.iter_mut() {
+            f()?;
+        }
+        warm += 1;
+    }
+    let mut t: Vec<Vec<f64>> = vec![Vec::new(); fs.len()];
+    let start = Instant::now();
+    while !enough(t[0].len(), runs.max(1), start, TIMED_S) {
         for (f, t) in fs.iter_mut().zip(&mut t) {
             let s = Instant::now();
             f()?;
-            if round >= 3 {
-                t.push(s.elapsed().as_secs_f64() * 1e3);
-            }
+            t.push(s.elapsed().as_secs_f64() * 1e3);
         }
     }
     Ok(t.into_iter()
