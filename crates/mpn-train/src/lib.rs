@@ -9,6 +9,7 @@
 //! policy that `mpn_eval` runs in physics. Inference ([`checkpoint`]) reads the run
 //! directory ([`run`]) and never the training loop.
 
+mod adamw_update;
 pub mod batch;
 pub mod calibration;
 pub mod checkpoint;

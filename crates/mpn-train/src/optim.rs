@@ -12,7 +12,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
-use crate::{Result, TrainError};
+use crate::{adamw_update, Result, TrainError};
 
 /// AdamW hyperparameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -77,17 +77,19 @@ impl AdamW {
         let (b1, b2) = (self.cfg.beta1, self.cfg.beta2);
         let scale_m = 1.0 / (1.0 - b1.powi(self.step as i32));
         let scale_v = 1.0 / (1.0 - b2.powi(self.step as i32));
+        let constants = adamw_update::Step {
+            beta1: b1,
+            beta2: b2,
+            scale_m,
+            scale_v,
+            eps: self.cfg.eps,
+            weight_decay: self.cfg.weight_decay,
+            lr,
+        };
         for (_, theta, m, v) in &self.params {
-            let Some(g) = grads.get(theta.as_tensor()) else {
-                continue;
-            };
-            let next_m = ((m.as_tensor() * b1)? + (g * (1.0 - b1))?)?;
-            let next_v = ((v.as_tensor() * b2)? + (g.sqr()? * (1.0 - b2))?)?;
-            let update = ((&next_m * scale_m)? / ((&next_v * scale_v)?.sqrt()? + self.cfg.eps)?)?;
-            let decayed = (theta.as_tensor() * (1.0 - lr * self.cfg.weight_decay))?;
-            theta.set(&(decayed - (update * lr)?)?)?;
-            m.set(&next_m)?;
-            v.set(&next_v)?;
+            if let Some(g) = grads.get(theta.as_tensor()) {
+                adamw_update::update(theta, m, v, g, &constants)?;
+            }
         }
         Ok(())
     }
