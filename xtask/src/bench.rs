@@ -1,8 +1,8 @@
 //! `cargo xtask bench`: every stage of the pipeline at fixed sizes, as one JSON object.
 //!
 //! Sizes: DMP 256 × 7 × 25 × 400; data generation and rendering on the paper preset's
-//! settings; a training step of the paper preset's model at its batch size on synthetic
-//! data; 1024² f32 matmul as the machine's reference; evaluation episodes (render, policy
+//! settings; a training step (loss, backward, gradient clip, AdamW) of the paper preset's
+//! model at its batch size on synthetic data; 1024² f32 matmul as the machine's reference; evaluation episodes (render, policy
 //! with MC passes, physics) with an untrained paper-preset MPN; and the full default
 //! evaluation of the shipped checkpoint (`eval_wall_s`).
 //!
@@ -21,7 +21,8 @@ use mpn_dmp::{Dmp, DmpConfig, DmpParams};
 use mpn_eval::{evaluate, EvalCondition, EvalOptions};
 use mpn_train::batch::Batch;
 use mpn_train::model::{Mpn, MpnInput, DOFS};
-use mpn_train::run::save_weights;
+use mpn_train::optim::{clip_grad_norm, AdamW};
+use mpn_train::run::{named_vars, save_weights};
 use mpn_train::vocab::Language;
 use mpn_train::RunConfig;
 use rayon::prelude::*;
@@ -221,11 +222,19 @@ pub fn run(a: Args) -> Result<()> {
         target: demo,
         invalid: None,
     };
-    // The training loss (fused trajectory term + goal term) and its backward pass.
+    // One optimizer step as the trainer takes it (and as the PyTorch peer times it): the
+    // training loss (fused trajectory term + goal term), its backward pass, the global
+    // gradient-norm clip and the AdamW update.
+    let vars = named_vars(&vm);
+    let mut opt = AdamW::new(&vars, cfg.train.adamw.clone())?;
     let step_ms = median_ms(&dev, a.runs.min(10), || {
-        mpn_train::loss::loss(&model, &batch, &cfg.train, true, None)?
+        let mut grads = mpn_train::loss::loss(&model, &batch, &cfg.train, true, None)?
             .total
             .backward()?;
+        if cfg.train.grad_clip > 0.0 {
+            clip_grad_norm(&vars, &mut grads, cfg.train.grad_clip)?;
+        }
+        opt.step(&grads, cfg.train.lr)?;
         Ok(())
     })?;
     let train_samples_per_s = b as f64 / (step_ms / 1e3);
