@@ -72,10 +72,13 @@ fn enough(done: usize, at_least: usize, since: Instant, secs: f64) -> bool {
 /// Median wall time of `f` in ms (after a warm-up, at least `runs` runs and [`TIMED_S`]);
 /// waits for `dev` (a no-op on the CPU) so asynchronous GPU work is counted.
 fn median_ms(dev: &Device, runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
-    let mut m = interleaved_medians_ms(runs, &mut [&mut || {
-        f()?;
-        Ok(dev.synchronize()?)
-    }])?;
+    let mut m = interleaved_medians_ms(
+        runs,
+        &mut [&mut || {
+            f()?;
+            Ok(dev.synchronize()?)
+        }],
+    )?;
     m.pop().context("no timings")
 }
 
