@@ -177,16 +177,14 @@ fn residual_run<T: WithDType, const D: usize>(
 }
 
 /// [`residual_runs`] for f32 on CPUs with AVX-512 (F and VL), D from 5 to 8: each run of D
-/// values is one 8-lane vector instead of two overlapping 4-lane ones. Where 8 values from a
-/// run lie in the product they are read and written whole, the lanes past the run keeping
-/// the values read (they belong to the next run, not done yet, or to one done, written back
-/// unchanged), because masked stores are slow on some CPUs; the target is read D lanes.
+/// values is one 8-lane vector, read and written with a D-lane mask, instead of two
+/// overlapping 4-lane vectors.
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod avx512 {
     use std::arch::x86_64::{
-        __m256, _mm256_add_ps, _mm256_mask_mul_ps, _mm256_mask_storeu_ps, _mm256_maskz_loadu_ps,
-        _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps, _mm256_sub_ps,
+        __m256, _mm256_add_ps, _mm256_mask_storeu_ps, _mm256_maskz_loadu_ps, _mm256_mul_ps,
+        _mm256_setzero_ps, _mm256_storeu_ps, _mm256_sub_ps,
     };
 
     use super::STEPS;
@@ -245,20 +243,12 @@ mod avx512 {
     #[target_feature(enable = "avx512f,avx512vl")]
     fn kernel(pred: &mut [f32], target: &[f32], scale: &[f32], t: usize, sums: &mut [f64]) {
         let (d, n) = (scale.len(), sums.len());
-        let mask = first(d);
         let c = load(scale);
         // The run of `p` from `at` becomes c ⊙ (p − y), and (p − y)² is added to `acc`.
         let run = |p: &mut [f32], at: usize, y: &[f32], acc: &mut __m256| {
-            let e;
-            if let Some(p) = p.get_mut(at..at + 8) {
-                let v = load(p);
-                e = _mm256_sub_ps(v, load(y));
-                store(p, _mm256_mask_mul_ps(v, mask, c, e));
-            } else {
-                let p = &mut p[at..at + d];
-                e = _mm256_sub_ps(load(p), load(y));
-                store(p, _mm256_mul_ps(c, e));
-            }
+            let p = &mut p[at..at + d];
+            let e = _mm256_sub_ps(load(p), load(y));
+            store(p, _mm256_mul_ps(c, e));
             *acc = _mm256_add_ps(*acc, _mm256_mul_ps(e, e));
         };
         // Per batch element: the even- and odd-step accumulators.
