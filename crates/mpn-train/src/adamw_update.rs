@@ -24,47 +24,27 @@ fn values_mut<'a>(s: &'a mut CpuStorage, l: &Layout, op: &str) -> Result<&'a mut
     Ok(&mut v[a..b])
 }
 
-/// `m ← m·β₁ + g·(1 − β₁)`, in place on `m`.
-struct FirstMoment {
-    beta1: f32,
+/// A moment update in place: `m ← m·β + g·(1 − β)` (first moment), or with `g²` (second).
+struct Moment {
+    name: &'static str,
+    beta: f32,
     one_minus: f32,
+    squared: bool,
 }
 
-impl InplaceOp2 for FirstMoment {
+impl InplaceOp2 for Moment {
     fn name(&self) -> &'static str {
-        "adamw-first-moment"
+        self.name
     }
 
     fn cpu_fwd(&self, m: &mut CpuStorage, lm: &Layout, g: &CpuStorage, lg: &Layout) -> Result<()> {
-        let (m, g) = (values_mut(m, lm, self.name())?, values(g, lg, self.name())?);
+        let (m, g) = (values_mut(m, lm, self.name)?, values(g, lg, self.name)?);
         if m.len() != g.len() {
-            bail!("{}: moment and gradient sizes differ", self.name())
+            bail!("{}: moment and gradient sizes differ", self.name)
         }
         for (m, &g) in m.iter_mut().zip(g) {
-            *m = (*m * self.beta1 + 0.0) + (g * self.one_minus + 0.0);
-        }
-        Ok(())
-    }
-}
-
-/// `v ← v·β₂ + g²·(1 − β₂)`, in place on `v`.
-struct SecondMoment {
-    beta2: f32,
-    one_minus: f32,
-}
-
-impl InplaceOp2 for SecondMoment {
-    fn name(&self) -> &'static str {
-        "adamw-second-moment"
-    }
-
-    fn cpu_fwd(&self, v: &mut CpuStorage, lv: &Layout, g: &CpuStorage, lg: &Layout) -> Result<()> {
-        let (v, g) = (values_mut(v, lv, self.name())?, values(g, lg, self.name())?);
-        if v.len() != g.len() {
-            bail!("{}: moment and gradient sizes differ", self.name())
-        }
-        for (v, &g) in v.iter_mut().zip(g) {
-            *v = (*v * self.beta2 + 0.0) + ((g * g) * self.one_minus + 0.0);
+            let g = if self.squared { g * g } else { g };
+            *m = (*m * self.beta + 0.0) + (g * self.one_minus + 0.0);
         }
         Ok(())
     }
@@ -158,16 +138,20 @@ fn in_place(theta: &Tensor, m: &Tensor, v: &Tensor, g: &Tensor, s: &Step) -> Res
     let f = |x: f64| x as f32;
     m.inplace_op2(
         g,
-        &FirstMoment {
-            beta1: f(s.beta1),
+        &Moment {
+            name: "adamw-first-moment",
+            beta: f(s.beta1),
             one_minus: f(1.0 - s.beta1),
+            squared: false,
         },
     )?;
     v.inplace_op2(
         g,
-        &SecondMoment {
-            beta2: f(s.beta2),
+        &Moment {
+            name: "adamw-second-moment",
+            beta: f(s.beta2),
             one_minus: f(1.0 - s.beta2),
+            squared: true,
         },
     )?;
     theta.inplace_op3(
