@@ -68,7 +68,7 @@ impl<'a, T> Mat<'a, T> {
 
 /// `dst = a · b`, `dst` row-major with row stride `dst_rs` (its other elements untouched).
 ///
-/// One of the workspace's three `unsafe` blocks (docs/architecture.md lists them): `gemm`
+/// One of the workspace's few `unsafe` places (docs/architecture.md lists them): `gemm`
 /// takes raw pointers and strides.
 #[allow(unsafe_code)]
 pub(super) fn matmul_into<T: Float>(
