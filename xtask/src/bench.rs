@@ -2,9 +2,10 @@
 //!
 //! Sizes: DMP 256 × 7 × 25 × 400; data generation and rendering on the paper preset's
 //! settings; a training step (loss, backward, gradient clip, AdamW) of the paper preset's
-//! model at its batch size on synthetic data; 1024² f32 matmul as the machine's reference; evaluation episodes (render, policy
-//! with MC passes, physics) with an untrained paper-preset MPN; and the full default
-//! evaluation of the shipped checkpoint (`eval_wall_s`).
+//! model at its batch size on synthetic data; 1024² f32 matmul as the machine's reference;
+//! evaluation episodes (render, policy with MC passes, physics) with an untrained
+//! paper-preset MPN; and the full default evaluation of the shipped checkpoint
+//! (`eval_wall_s`).
 //!
 //! Ratios that compare with a limit are taken in the same run: `dmp_limit_ratio` (the fused
 //! DMP loss against its two matrix products alone, interleaved) and `train_vs_matmul`
@@ -21,7 +22,7 @@ use mpn_dmp::{Dmp, DmpConfig, DmpParams};
 use mpn_eval::{evaluate, EvalCondition, EvalOptions};
 use mpn_train::batch::Batch;
 use mpn_train::model::{Mpn, MpnInput, DOFS};
-use mpn_train::optim::{clip_grad_norm, AdamW};
+use mpn_train::optim::AdamW;
 use mpn_train::run::{named_vars, save_weights};
 use mpn_train::vocab::Language;
 use mpn_train::RunConfig;
@@ -234,10 +235,7 @@ pub fn run(a: Args) -> Result<()> {
         let mut grads = mpn_train::loss::loss(&model, &batch, &cfg.train, true, None)?
             .total
             .backward()?;
-        if cfg.train.grad_clip > 0.0 {
-            clip_grad_norm(&vars, &mut grads, cfg.train.grad_clip)?;
-        }
-        opt.step(&grads, cfg.train.lr)?;
+        opt.clip_and_step(&vars, &mut grads, cfg.train.grad_clip, cfg.train.lr)?;
         Ok(())
     })?;
     let train_samples_per_s = b as f64 / (step_ms / 1e3);

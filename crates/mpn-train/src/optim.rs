@@ -94,6 +94,21 @@ impl AdamW {
         Ok(())
     }
 
+    /// One training step's update as the trainer takes it: the global gradient-norm clip of
+    /// [`clip_grad_norm`] over `vars` when `max_norm` > 0, then [`AdamW::step`] at `lr`.
+    pub fn clip_and_step(
+        &mut self,
+        vars: &BTreeMap<String, Var>,
+        grads: &mut GradStore,
+        max_norm: f64,
+        lr: f64,
+    ) -> Result<()> {
+        if max_norm > 0.0 {
+            clip_grad_norm(vars, grads, max_norm)?;
+        }
+        self.step(grads, lr)
+    }
+
     /// The state as named tensors (`m.<name>`, `v.<name>`) plus the step count, for a
     /// safetensors file.
     pub fn state(&self) -> (BTreeMap<String, Tensor>, u64) {

@@ -21,7 +21,7 @@ use crate::landing::LandingFk;
 use crate::loss::{evaluate_loss, loss};
 use crate::metrics::{append_metrics, loss_curve, truncate_metrics, EpochMetrics};
 use crate::model::{JointNorm, Mpn};
-use crate::optim::{clip_grad_norm, lr_at, AdamW};
+use crate::optim::{lr_at, AdamW};
 use crate::run::{
     load_tensors, load_weights, named_vars, read_json, save_tensors_atomic, save_weights,
     seed_init, write_json, EpochProgress, RunDir, TrainerState,
@@ -381,9 +381,6 @@ impl Run {
             )));
         }
         let mut grads = terms.total.backward()?;
-        if p.grad_clip > 0.0 {
-            clip_grad_norm(&self.vars, &mut grads, p.grad_clip)?;
-        }
         let lr = lr_at(
             self.state.step,
             total_steps,
@@ -391,7 +388,8 @@ impl Run {
             p.lr,
             p.final_lr_fraction,
         );
-        self.opt.step(&grads, lr)?;
+        self.opt
+            .clip_and_step(&self.vars, &mut grads, p.grad_clip, lr)?;
         self.state.step += 1;
         let w = chunk.len() as f64;
         sums.loss += value * w;
