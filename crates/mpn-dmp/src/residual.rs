@@ -251,7 +251,8 @@ mod avx512 {
             store(p, _mm256_mul_ps(c, e));
             *acc = _mm256_add_ps(*acc, _mm256_mul_ps(e, e));
         };
-        // Per batch element: the even- and odd-step accumulators.
+        // Per batch element: the even- and odd-step accumulators. The walk below is
+        // `residual_runs`'s; shared as one generic function, it slowed the portable kernel.
         let mut acc = vec![[_mm256_setzero_ps(); 2]; n / d];
         for (t0, rows) in (0..t).step_by(STEPS).zip(pred.chunks_mut(STEPS * n)) {
             let steps = STEPS.min(t - t0);
