@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod alloc;
 mod bench;
 mod calibrate;
 mod device;
@@ -17,11 +18,6 @@ mod run;
 mod scene;
 mod train;
 mod util;
-
-/// Tensor buffers are allocated and freed every training step; mimalloc keeps the pages
-/// mapped instead of returning them to the OS and faulting them back in.
-#[global_allocator]
-static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
 #[command(
@@ -55,6 +51,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    alloc::keep_freed_pages();
     util::matmuls_on_one_thread();
     match run() {
         Ok(()) => ExitCode::SUCCESS,

@@ -38,7 +38,8 @@ struct Args {
     runs: usize,
 }
 
-/// Tensor buffers are allocated and freed every step; mimalloc keeps the pages mapped.
+/// Tensor buffers are allocated and freed every step; mimalloc reuses them instead of
+/// glibc's returning large blocks to the OS at once.
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
