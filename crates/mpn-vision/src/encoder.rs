@@ -1,7 +1,8 @@
 //! The sentence-conditioned residual image encoder.
 
 use crate::conv::{
-    cat_channels, conv2d_fused, residual_block_film, BlockWeights, ConvInput, ConvOptions,
+    cat_channels, conv2d_fused, residual_block_film_grad_channels, BlockWeights, ConvInput,
+    ConvOptions,
 };
 use crate::{Error, Result};
 use candle_core::{Module, Tensor};
@@ -337,8 +338,9 @@ impl ResidualBlock {
     }
 
     /// `x`: `(B, C_in, h, w)` → `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`, then FiLM by the `(B, 2C_out)`
-    /// rows `[γ | β]` of `film` if given, as one fused op.
-    fn forward(&self, x: &Tensor, film: Option<&Tensor>) -> Result<Tensor> {
+    /// rows `[γ | β]` of `film` if given, as one fused op; `x`'s gradient is computed for
+    /// the channels from `grad_from` on (the ones before are constants).
+    fn forward(&self, x: &Tensor, film: Option<&Tensor>, grad_from: usize) -> Result<Tensor> {
         let wt = BlockWeights {
             w1: self.conv1.weight(),
             b1: self.conv1.bias(),
@@ -347,7 +349,12 @@ impl ResidualBlock {
             ws: self.shortcut.weight(),
             bs: self.shortcut.bias(),
         };
-        Ok(residual_block_film(x, wt, film)?)
+        Ok(residual_block_film_grad_channels(
+            x,
+            wt,
+            film,
+            grad_from..x.dim(1)?,
+        )?)
     }
 }
 
@@ -430,7 +437,13 @@ impl ResidualEncoder {
                 got: sentence.dims().to_vec(),
             });
         }
-        // Sentence → one H×W map, stacked as the last input channel.
+        // Sentence → one H×W map, stacked as the last input channel. A constant image's
+        // channels want no gradient: the first block computes the map's alone.
+        let mut grad_from = if image.track_op() {
+            0
+        } else {
+            c.image_channels
+        };
         let mut x = match &self.sentence_map {
             Some(m) => {
                 let map = c
@@ -444,7 +457,8 @@ impl ResidualEncoder {
         for (i, block) in self.blocks.iter().enumerate() {
             // FiLM rows [γ | β] (B, 2C), applied inside the block's op.
             let film = self.film.get(i).map(|f| f.forward(sentence)).transpose()?;
-            x = block.forward(&x, film.as_ref())?;
+            x = block.forward(&x, film.as_ref(), grad_from)?;
+            grad_from = 0;
         }
         // x: (B, C_last, h', w')
         let feats = match c.pooling {

@@ -8,8 +8,9 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithD
 use super::chunk::{
     chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
 };
+use super::film::{film_candle, film_grad, film_in_place, film_scale_in_place};
 use super::gemm::{matmul, Mat};
-use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
+use super::im2col::{col2im, col2im_channels, stacked_cols, Im2ColGeometry};
 use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
 use super::{contiguous, pool, runs_custom_ops, slices_of, transposed_vec, Float};
 
@@ -28,6 +29,9 @@ struct BlockOp {
     /// shortcut on `x`: 1×1, stride 2, no padding.
     gs: Im2ColGeometry,
     c: usize,
+    /// The input channels whose gradient the backward pass computes (those of the others
+    /// are left zero: constants, e.g. the camera channels under a sentence map).
+    dx_channels: std::ops::Range<usize>,
     /// Whether a gradient will be asked for (any input tracks one): only then does the
     /// forward pass keep `h` (and, under FiLM, its output before FiLM) for the whole batch.
     keep: bool,
@@ -157,7 +161,7 @@ impl BlockOp {
             film: want_f,
         } = want;
         let (c, n, k1, k2) = (self.c, self.n(), self.k1(), self.k2());
-        let (r1, r2, rs) = (self.g1.rows(), self.g2.rows(), self.gs.rows());
+        let (r2, rs) = (self.g2.rows(), self.gs.rows());
         let img = self.g1.image_len();
         let b = x.dim(0)?;
         let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Backward);
@@ -166,9 +170,17 @@ impl BlockOp {
         let w = w.detach();
         let w1 = w.narrow(0, 0, c * k1)?.reshape((c, k1))?;
         let w2 = w.narrow(0, c * k1, c * k2)?.reshape((c, k2))?;
-        let w1t: Vec<T> = transposed_vec(&w1.narrow(1, 0, r1)?)?;
+        // conv1's input gradient only for the rows of the channels in `dx_channels`.
+        let taps = |g: &Im2ColGeometry| g.kernel_h * g.kernel_w;
+        let dxc = &self.dx_channels;
+        let rows1 = dxc.start * taps(&self.g1)..dxc.end * taps(&self.g1);
+        let w1t: Vec<T> = transposed_vec(&w1.narrow(1, rows1.start, rows1.len())?)?;
         let w2t: Vec<T> = transposed_vec(&w2.narrow(1, 0, r2 + rs)?)?;
-        let (w1t, w2t) = (Mat::rows(&w1t, r1, c, c), Mat::rows(&w2t, r2 + rs, c, c));
+        let (w1t, w2t) = (
+            Mat::rows(&w1t, rows1.len(), c, c),
+            Mat::rows(&w2t, r2 + rs, c, c),
+        );
+        let rows_s = r2 + dxc.start * taps(&self.gs)..r2 + dxc.end * taps(&self.gs);
         let mut dx = pool::zeroed::<T>(if want_x { b * img } else { 0 });
         let dx_chunks = optional_chunks(&mut dx, chunk * img, n_chunks);
         let ts: Vec<Tensor> = [x, h, y, dy]
@@ -205,15 +217,16 @@ impl BlockOp {
             let mut dh = vec![T::default(); bc * per];
             col2im(&dc[..r2 * bn], bc, &self.g2, &mut dh, false);
             if let Some(dx_c) = dx_c.as_deref_mut() {
-                col2im(&dc[r2 * bn..], bc, &self.gs, dx_c, false);
+                let rows = &dc[rows_s.start * bn..rows_s.end * bn];
+                col2im_channels(rows, bc, &self.gs, dx_c, false, dxc.clone());
             }
             // First matmul: h = relu(W1 @ [cols(x); 1]).
             let d1 = to_matrix(&dh, Some(h_c), c, bc, n);
             let d1 = Mat::rows(&d1, c, bn, bn);
             let dw1t = weight_grad_part(want_w, k1, d1, || self.cols1(x_c, bc))?;
-            if let Some(dx_c) = dx_c.as_deref_mut() {
-                let dc = matmul(w1t, d1)?; // (K1 − 1, bc·N)
-                col2im(&dc, bc, &self.g1, dx_c, false);
+            if let Some(dx_c) = dx_c.as_deref_mut().filter(|_| !rows1.is_empty()) {
+                let dc = matmul(w1t, d1)?; // (rows of `dx_channels`, bc·N)
+                col2im_channels(&dc, bc, &self.g1, dx_c, false, dxc.clone());
             }
             Ok(((dw1t, dw2t), dfilm))
         })?;
@@ -325,61 +338,6 @@ fn optional_chunks<T>(buf: &mut [T], len: usize, n: usize) -> Vec<Option<&mut [T
     }
 }
 
-/// `v ← f(v, 1 + γ, β)` for every value `v` of `(bc, C, N)` images, with `film` the
-/// images' `(bc, 2C)` rows `[γ | β]`.
-fn per_plane<T: Float>(images: &mut [T], film: &[T], c: usize, n: usize, f: impl Fn(T, T, T) -> T) {
-    let one = T::one();
-    for (img, fr) in images.chunks_exact_mut(c * n).zip(film.chunks_exact(2 * c)) {
-        for (co, plane) in img.chunks_exact_mut(n).enumerate() {
-            let (g, b) = (fr[co] + one, fr[c + co]);
-            for v in plane.iter_mut() {
-                *v = f(*v, g, b);
-            }
-        }
-    }
-}
-
-/// FiLM in place: `v ← v · (1 + γ) + β`. Two roundings, a product then a sum, as candle's
-/// `broadcast_mul` followed by `broadcast_add` (no fused multiply-add).
-fn film_in_place<T: Float>(images: &mut [T], film: &[T], c: usize, n: usize) {
-    per_plane(images, film, c, n, |v, g, b| v * g + b);
-}
-
-/// The gradient through FiLM to its input images, in place: `dy ← dy · (1 + γ)`.
-fn film_scale_in_place<T: Float>(dy: &mut [T], film: &[T], c: usize, n: usize) {
-    per_plane(dy, film, c, n, |v, g, _| v * g);
-}
-
-/// The gradient of the FiLM input `(bc, 2C)` rows `[Σ dy·y | Σ dy]` over each image's
-/// channel planes, summed as candle sums the same products over a tensor's last dimension
-/// (its `vec_reduce_sum`), so training takes the sums candle's own FiLM graph would take.
-fn film_grad<T: Float>(dy: &[T], y: &[T], c: usize, n: usize) -> Vec<T> {
-    let mut out = vec![T::default(); dy.len() / (c * n).max(1) * 2 * c];
-    let mut prod = vec![T::default(); n];
-    let planes = dy.chunks_exact(n).zip(y.chunks_exact(n));
-    for (i, (d, y)) in planes.enumerate() {
-        let (bi, co) = (i / c, i % c);
-        for ((p, d), y) in prod.iter_mut().zip(d).zip(y) {
-            *p = *d * *y;
-        }
-        out[bi * 2 * c + co] = row_sum(&prod);
-        out[bi * 2 * c + c + co] = row_sum(d);
-    }
-    out
-}
-
-/// candle's own sum of a row (its CPU reduction kernel, vectorised where the CPU allows).
-fn row_sum<T: Float>(row: &[T]) -> T {
-    let mut s = T::default();
-    // SAFETY: the pointer and length are those of `row`, a live slice, and `s` is a valid
-    // place to write one element: the contract of `VecOps::vec_reduce_sum`.
-    #[allow(unsafe_code)]
-    unsafe {
-        T::vec_reduce_sum(row.as_ptr(), &mut s, row.len())
-    };
-    s
-}
-
 impl CustomOp2 for BlockOp {
     fn name(&self) -> &'static str {
         BlockOp::name(self)
@@ -479,7 +437,24 @@ pub fn residual_block_film(
     wt: BlockWeights<'_>,
     film: Option<&Tensor>,
 ) -> candle_core::Result<Tensor> {
+    residual_block_film_grad_channels(x, wt, film, 0..x.dim(1)?)
+}
+
+/// [`residual_block_film`] whose gradient for `x` covers the input channels `grad_channels`
+/// only and is zero for the others: for an input that stacks constant channels (a camera
+/// image) with tracked ones (a sentence map), whose constant part's gradient would be
+/// thrown away. The fused CPU op then skips those channels' share of the input-gradient
+/// product and scatter; elsewhere the gradient is computed whole.
+pub fn residual_block_film_grad_channels(
+    x: &Tensor,
+    wt: BlockWeights<'_>,
+    film: Option<&Tensor>,
+    grad_channels: std::ops::Range<usize>,
+) -> candle_core::Result<Tensor> {
     let (b, c_in, h, w) = x.dims4()?;
+    if grad_channels.start > grad_channels.end || grad_channels.end > c_in {
+        candle_core::bail!("residual_block: grad_channels {grad_channels:?} outside 0..{c_in}")
+    }
     let c = wt.w1.dim(0)?;
     for (name, t, want) in [
         ("w1", wt.w1, vec![c, c_in, 3, 3]),
@@ -562,6 +537,7 @@ pub fn residual_block_film(
         g2,
         gs,
         c,
+        dx_channels: grad_channels,
         keep,
         kept: std::sync::Mutex::new(None),
     };
@@ -569,12 +545,4 @@ pub fn residual_block_film(
         Some(f) => x.contiguous()?.apply_op3(&flat, &f.contiguous()?, op),
         None => x.contiguous()?.apply_op2(&flat, op),
     }
-}
-
-/// FiLM with candle's ops: `y` `(B, C, h, w)`, `film` `(B, 2C)` rows `[γ | β]`.
-fn film_candle(y: &Tensor, film: &Tensor) -> candle_core::Result<Tensor> {
-    let (b, c, _, _) = y.dims4()?;
-    let gamma = (film.narrow(1, 0, c)? + 1.0)?.reshape((b, c, 1, 1))?;
-    let beta = film.narrow(1, c, c)?.reshape((b, c, 1, 1))?;
-    y.broadcast_mul(&gamma)?.broadcast_add(&beta)
 }

@@ -183,14 +183,15 @@ fn push_im2col_block<T: Float>(
     pad(dst, (oh_n - span.rows.end) * ow_n);
 }
 
-/// Adds row `r` of the column matrix (`N` values in `src`) into its image `plane`.
-fn col2im_block<T: Float>(src: &[T], g: &Im2ColGeometry, r: usize, plane: &mut [T]) {
-    let Some(span) = RowSpan::of(g, r) else {
+/// Adds a row of the column matrix (`N` values in `src`) with span `span` (`None`: the
+/// row lies wholly in the padding) into its image `plane`.
+fn col2im_block<T: Float>(src: &[T], g: &Im2ColGeometry, span: Option<&RowSpan>, plane: &mut [T]) {
+    let Some(span) = span else {
         return;
     };
     let (w, s, p, ow_n) = (g.width, g.stride, g.padding, g.out_w());
     let (iw0, len) = (span.iw0, span.cols.len());
-    for oh in span.rows {
+    for oh in span.rows.clone() {
         let srow = &src[oh * ow_n..][..ow_n][span.cols.clone()];
         let drow = &mut plane[(oh * s + span.i - p) * w..][..w];
         if s == 1 {
@@ -223,15 +224,35 @@ fn push_im2col<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeomet
 /// col2im of a `(K, bc·N)` matrix into `dx` (`(bc, C, H, W)`, pre-zeroed); parallel over
 /// image planes when `par`.
 pub(super) fn col2im<T: Float>(cols: &[T], bc: usize, g: &Im2ColGeometry, dx: &mut [T], par: bool) {
+    col2im_channels(cols, bc, g, dx, par, 0..g.channels);
+}
+
+/// [`col2im`] of the rows of the input channels `channels` only: `cols` holds those rows,
+/// `(|channels|·k_h·k_w, bc·N)`, and the planes of the other channels of `dx` are left as
+/// they are (for inputs whose other channels are constants that want no gradient).
+pub(super) fn col2im_channels<T: Float>(
+    cols: &[T],
+    bc: usize,
+    g: &Im2ColGeometry,
+    dx: &mut [T],
+    par: bool,
+    channels: std::ops::Range<usize>,
+) {
     let (hw, n) = (g.height * g.width, g.pixels());
     if n == 0 || hw == 0 {
         return;
     }
     let k2 = g.kernel_h * g.kernel_w;
+    // A row's span depends on its kernel tap alone: worked out once per tap, not per plane.
+    let spans: Vec<Option<RowSpan>> = (0..k2).map(|t| RowSpan::of(g, t)).collect();
     let f = |(pi, plane): (usize, &mut [T])| {
         let (bi, c) = (pi / g.channels, pi % g.channels);
-        for r in c * k2..(c + 1) * k2 {
-            col2im_block(&cols[(r * bc + bi) * n..][..n], g, r, plane);
+        if !channels.contains(&c) {
+            return;
+        }
+        for (t, span) in spans.iter().enumerate() {
+            let r = (c - channels.start) * k2 + t;
+            col2im_block(&cols[(r * bc + bi) * n..][..n], g, span.as_ref(), plane);
         }
     };
     if par {

@@ -30,7 +30,9 @@
 //! the one-input cases. [`residual_block`] runs a whole residual block — conv1 + ReLU, then
 //! conv2 + 1×1 shortcut + biases + ReLU as one stacked matmul — per chunk in one op, keeping
 //! `h` for its backward pass when a gradient is tracked; [`residual_block_film`] also
-//! applies FiLM inside the op, on each chunk while it is in cache. [`Im2Col`] and
+//! applies FiLM inside the op, on each chunk while it is in cache, and
+//! [`residual_block_film_grad_channels`] gives the input's gradient for some of its
+//! channels only (the others being data, like a camera image's). [`Im2Col`] and
 //! [`Col2Im`] are also exposed as differentiable custom ops on the whole batch (each the
 //! other's backward pass). Only the CPU device with f32 or f64 runs the custom ops; other
 //! devices and dtypes fall back to candle's `conv2d`.
@@ -38,8 +40,9 @@
 //! Files: `im2col` (geometry and the column kernels), `chunk` (batch chunks and the layout
 //! changes between matmul results and images), `gemm` (the products), `sum`
 //! ([`conv2d_sum`] and its one-input forms), `block` ([`residual_block`],
-//! [`residual_block_film`]), `cat` ([`cat_channels`]); this one holds the plumbing they
-//! share (element types, CPU slices, the dtype dispatch).
+//! [`residual_block_film`], [`residual_block_film_grad_channels`]), `film` (FiLM inside the
+//! block op), `cat` ([`cat_channels`]); this one holds the plumbing they share (element
+//! types, CPU slices, the dtype dispatch).
 //!
 //! [`CustomOp2`]: candle_core::CustomOp2
 //! [`CustomOp3`]: candle_core::CustomOp3
@@ -67,13 +70,16 @@ macro_rules! with_float {
 mod block;
 mod cat;
 mod chunk;
+mod film;
 mod gemm;
 mod im2col;
 mod sum;
 
 use mpn_nn::pool;
 
-pub use block::{residual_block, residual_block_film, BlockWeights};
+pub use block::{
+    residual_block, residual_block_film, residual_block_film_grad_channels, BlockWeights,
+};
 pub use cat::cat_channels;
 pub use chunk::CHUNK_BYTES;
 pub use im2col::{Col2Im, Im2Col, Im2ColGeometry};

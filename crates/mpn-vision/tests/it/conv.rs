@@ -520,6 +520,77 @@ fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()>
     Ok(())
 }
 
+#[test]
+fn a_block_with_grad_channels_gives_those_channels_the_whole_gradient() -> candle_core::Result<()> {
+    use mpn_vision::conv::{residual_block_film, residual_block_film_grad_channels};
+    let dev = Device::Cpu;
+    // The last case has enough images for several chunks per thread.
+    for (b, c_in, c, h, w, gc) in [
+        (3, 4, 5, 9, 8, 3..4),
+        (2, 5, 3, 7, 6, 1..3),
+        (1, 2, 3, 4, 4, 0..0),
+        (33, 4, 8, 12, 12, 2..4),
+    ] {
+        let x = Var::randn(0f64, 1., (b, c_in, h, w), &dev)?;
+        let ws: Vec<Var> = [
+            vec![c, c_in, 3, 3],
+            vec![c],
+            vec![c, c, 3, 3],
+            vec![c],
+            vec![c, c_in, 1, 1],
+            vec![c],
+        ]
+        .into_iter()
+        .map(|s| Var::randn(0f64, 0.5, s, &dev))
+        .collect::<candle_core::Result<_>>()?;
+        let wt = block_weights(std::array::from_fn(|i| ws[i].as_tensor()));
+        let film = Var::randn(0f64, 0.5, (b, 2 * c), &dev)?;
+        let whole = residual_block_film(&x, wt, Some(&film))?;
+        let part = residual_block_film_grad_channels(&x, wt, Some(&film), gc.clone())?;
+        assert_eq!(rel_diff(&whole, &part), 0.0, "forward ({b}, {c_in}, {c})");
+        let r = Tensor::randn(0f64, 1., whole.dims(), &dev)?;
+        let ga = (&whole * &r)?.sum_all()?.backward()?;
+        let gb = (&part * &r)?.sum_all()?.backward()?;
+        for (name, v) in [("film", &film)].into_iter().chain(
+            ["w1", "b1", "w2", "b2", "ws", "bs"]
+                .into_iter()
+                .zip(ws.iter()),
+        ) {
+            let (a, t) = (ga.get(v).unwrap(), gb.get(v).unwrap());
+            assert_eq!(rel_diff(a, t), 0.0, "grad of {name} ({b}, {c_in}, {c})");
+        }
+        let (dx_whole, dx_part) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
+        for ch in 0..c_in {
+            let (a, p) = (dx_whole.narrow(1, ch, 1)?, dx_part.narrow(1, ch, 1)?);
+            if gc.contains(&ch) {
+                let d = rel_diff(&a, &p);
+                assert!(
+                    d < 1e-12,
+                    "dx channel {ch} differs by {d:e} ({b}, {c_in}, {c})"
+                );
+            } else {
+                let max = p.abs()?.max_all()?.to_scalar::<f64>()?;
+                assert_eq!(max, 0.0, "dx channel {ch} outside {gc:?}");
+            }
+        }
+    }
+    // A range past the input's channels is an error naming the argument.
+    let x = Tensor::zeros((1, 2, 4, 4), DType::F32, &dev)?;
+    let ws: [Tensor; 6] = [
+        Tensor::zeros((3, 2, 3, 3), DType::F32, &dev)?,
+        Tensor::zeros(3, DType::F32, &dev)?,
+        Tensor::zeros((3, 3, 3, 3), DType::F32, &dev)?,
+        Tensor::zeros(3, DType::F32, &dev)?,
+        Tensor::zeros((3, 2, 1, 1), DType::F32, &dev)?,
+        Tensor::zeros(3, DType::F32, &dev)?,
+    ];
+    let e = residual_block_film_grad_channels(&x, block_weights(ws.each_ref()), None, 1..3)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("grad_channels"), "{e}");
+    Ok(())
+}
+
 /// A block's six weights in the order w1, b1, w2, b2, ws, bs.
 fn block_weights(t: [&Tensor; 6]) -> mpn_vision::conv::BlockWeights<'_> {
     let [w1, b1, w2, b2, ws, bs] = t;
