@@ -282,11 +282,17 @@ impl NgramCnn {
         let mut pooled = Vec::with_capacity(self.banks.len());
         for bank in &self.banks {
             let t = l - bank.n + 1;
-            // Windows of n consecutive word vectors, flattened word-major: (B·t, n·l_w).
-            let parts: Vec<Tensor> = (0..bank.n)
-                .map(|k| x.narrow(1, k, t))
-                .collect::<candle_core::Result<_>>()?;
-            let windows = Tensor::cat(&parts, 2)?.reshape((b * t, bank.n * d))?;
+            // Windows of n consecutive word vectors, flattened word-major: (B·t, n·l_w), as
+            // one gather of whole rows (a `cat` of `n` shifted views copies element-wise).
+            let rows: Vec<u32> = (0..b)
+                .flat_map(|bi| (0..t).flat_map(move |i| (0..bank.n).map(move |k| bi * l + i + k)))
+                .map(|r| r as u32)
+                .collect();
+            let rows = Tensor::from_vec(rows, b * t * bank.n, x.device())?;
+            let windows = x
+                .reshape((b * l, d))?
+                .index_select(&rows, 0)?
+                .reshape((b * t, bank.n * d))?;
             let y = windows
                 .matmul(&bank.weight_t)?
                 .broadcast_add(&bank.bias)?
