@@ -1,7 +1,7 @@
 //! The sentence-conditioned residual image encoder.
 
 use crate::conv::{
-    cat_channels, conv2d_fused, residual_block_film_grad_channels, BlockWeights, ConvInput,
+    conv2d_fused, residual_block_film, residual_block_film_stacked, BlockWeights, ConvInput,
     ConvOptions,
 };
 use crate::{Error, Result};
@@ -338,9 +338,9 @@ impl ResidualBlock {
     }
 
     /// `x`: `(B, C_in, h, w)` → `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`, then FiLM by the `(B, 2C_out)`
-    /// rows `[γ | β]` of `film` if given, as one fused op; `x`'s gradient is computed for
-    /// the channels from `grad_from` on (the ones before are constants).
-    fn forward(&self, x: &Tensor, film: Option<&Tensor>, grad_from: usize) -> Result<Tensor> {
+    /// rows `[γ | β]` of `film` if given, as one fused op; with `front`, the block's input
+    /// is the channel stack `[front ⧺ x]`.
+    fn forward(&self, front: Option<&Tensor>, x: &Tensor, film: Option<&Tensor>) -> Result<Tensor> {
         let wt = BlockWeights {
             w1: self.conv1.weight(),
             b1: self.conv1.bias(),
@@ -349,12 +349,10 @@ impl ResidualBlock {
             ws: self.shortcut.weight(),
             bs: self.shortcut.bias(),
         };
-        Ok(residual_block_film_grad_channels(
-            x,
-            wt,
-            film,
-            grad_from..x.dim(1)?,
-        )?)
+        Ok(match front {
+            Some(f) => residual_block_film_stacked(f, x, wt, film)?,
+            None => residual_block_film(x, wt, film)?,
+        })
     }
 }
 
@@ -437,28 +435,22 @@ impl ResidualEncoder {
                 got: sentence.dims().to_vec(),
             });
         }
-        // Sentence → one H×W map, stacked as the last input channel. A constant image's
-        // channels want no gradient: the first block computes the map's alone.
-        let mut grad_from = if image.track_op() {
-            0
-        } else {
-            c.image_channels
-        };
-        let mut x = match &self.sentence_map {
+        // Sentence → one H×W map, stacked as the last input channel (inside the first
+        // block's op, which reads the image as a constant front).
+        let (mut front, mut x) = match &self.sentence_map {
             Some(m) => {
                 let map = c
                     .sentence_activation
                     .apply(&m.forward(sentence)?)?
                     .reshape((b, 1, h, w))?;
-                cat_channels(image, &map)?
+                (Some(image), map)
             }
-            None => image.clone(),
+            None => (None, image.clone()),
         };
         for (i, block) in self.blocks.iter().enumerate() {
             // FiLM rows [γ | β] (B, 2C), applied inside the block's op.
             let film = self.film.get(i).map(|f| f.forward(sentence)).transpose()?;
-            x = block.forward(&x, film.as_ref(), grad_from)?;
-            grad_from = 0;
+            x = block.forward(front.take(), &x, film.as_ref())?;
         }
         // x: (B, C_last, h', w')
         let feats = match c.pooling {

@@ -5,12 +5,13 @@
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
 
+use super::cat::cat_channels;
 use super::chunk::{
     chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
 };
 use super::film::{film_candle, film_grad, film_in_place, film_scale_in_place};
 use super::gemm::{matmul, Mat};
-use super::im2col::{col2im, col2im_channels, stacked_cols, Im2ColGeometry};
+use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
 use super::{contiguous, pool, runs_custom_ops, slices_of, transposed_vec, Float};
 
@@ -29,9 +30,10 @@ struct BlockOp {
     /// shortcut on `x`: 1×1, stride 2, no padding.
     gs: Im2ColGeometry,
     c: usize,
-    /// The input channels whose gradient the backward pass computes (those of the others
-    /// are left zero: constants, e.g. the camera channels under a sentence map).
-    dx_channels: std::ops::Range<usize>,
+    /// Constant channels `(B, C_f, H, W)` stacked in front of the op's input `x` (the
+    /// camera image under a sentence map): they enter the columns but get no gradient.
+    /// `g1` and `gs` span the whole stack.
+    front: Option<Tensor>,
     /// Whether a gradient will be asked for (any input tracks one): only then does the
     /// forward pass keep `h` (and, under FiLM, its output before FiLM) for the whole batch.
     keep: bool,
@@ -59,24 +61,56 @@ impl BlockOp {
         chunk_images(b, self.k1().max(self.k2()), self.n(), elem, pass)
     }
 
-    fn cols1<T: Float>(&self, x: &[T], bc: usize) -> Vec<T> {
-        stacked_cols(&[(x, &self.g1)], bc)
+    /// Channels of [`Self::front`].
+    fn front_channels(&self) -> usize {
+        self.front.as_ref().map_or(0, |f| f.dim(1).unwrap_or(0))
     }
 
-    fn cols2<T: Float>(&self, h: &[T], x: &[T], bc: usize) -> Vec<T> {
-        stacked_cols(&[(h, &self.g2), (x, &self.gs)], bc)
+    /// `g` (over the whole stack) split into its front part and the part of `x`.
+    fn split(&self, g: &Im2ColGeometry) -> (Im2ColGeometry, Im2ColGeometry) {
+        let cf = self.front_channels();
+        let part = |channels| Im2ColGeometry { channels, ..*g };
+        (part(cf), part(g.channels - cf))
+    }
+
+    /// The stacked columns of `[front ⧺ x]` on geometry `g`, after those of `before`:
+    /// stacking the columns of the front and of `x` gives the rows of the stack's.
+    fn stacked<'a, T: Float>(
+        &self,
+        before: Option<(&'a [T], &'a Im2ColGeometry)>,
+        front: Option<&'a [T]>,
+        x: &'a [T],
+        g: &Im2ColGeometry,
+        bc: usize,
+    ) -> Vec<T> {
+        let (gf, gx) = self.split(g);
+        let mut inputs: Vec<(&[T], &Im2ColGeometry)> = before.into_iter().collect();
+        if let Some(f) = front {
+            inputs.push((f, &gf));
+        }
+        inputs.push((x, &gx));
+        stacked_cols(&inputs, bc)
+    }
+
+    fn cols1<T: Float>(&self, front: Option<&[T]>, x: &[T], bc: usize) -> Vec<T> {
+        self.stacked(None, front, x, &self.g1, bc)
+    }
+
+    fn cols2<T: Float>(&self, h: &[T], front: Option<&[T]>, x: &[T], bc: usize) -> Vec<T> {
+        self.stacked(Some((h, &self.g2)), front, x, &self.gs, bc)
     }
 
     /// The output; `film` is the `(B, 2C)` FiLM input when the op has one.
     fn fwd<T: Float>(
         &self,
-        x: &[T],
+        (front, x): (Option<&[T]>, &[T]),
         b: usize,
         w: &[T],
         film: Option<&[T]>,
     ) -> candle_core::Result<Vec<T>> {
         let (c, n, k1, k2) = (self.c, self.n(), self.k1(), self.k2());
-        let img = self.g1.image_len();
+        let (gf, gx) = self.split(&self.g1);
+        let (img, img_f) = (gx.image_len(), gf.image_len());
         let per = c * n;
         let mut out = pool::zeroed::<T>(b * per);
         // Without a backward pass to come, `h` lives only as long as its chunk's products.
@@ -100,6 +134,7 @@ impl BlockOp {
             pool::map(chunks.collect(), |ci, ((out_c, h_c), pre_c)| {
                 let (b0, bc) = (ci * chunk, out_c.len() / per);
                 let x_c = &x[b0 * img..(b0 + bc) * img];
+                let f_c = front.map(|f| &f[b0 * img_f..(b0 + bc) * img_f]);
                 let mut scratch = Vec::new();
                 let h_c = match h_c {
                     Some(h_c) => h_c,
@@ -108,10 +143,10 @@ impl BlockOp {
                         &mut scratch[..]
                     }
                 };
-                images_product(w1, &self.cols1(x_c, bc), bc, n, true, h_c)?;
-                let cols2 = self.cols2(h_c, x_c, bc);
-                let f_c = film.map(|f| &f[b0 * 2 * c..(b0 + bc) * 2 * c]);
-                match (f_c, pre_c) {
+                images_product(w1, &self.cols1(f_c, x_c, bc), bc, n, true, h_c)?;
+                let cols2 = self.cols2(h_c, f_c, x_c, bc);
+                let film_c = film.map(|f| &f[b0 * 2 * c..(b0 + bc) * 2 * c]);
+                match (film_c, pre_c) {
                     // Kept for the backward pass: the output before FiLM, then FiLM'd.
                     (Some(f), Some(pre_c)) => {
                         images_product(w2, &cols2, bc, n, true, pre_c)?;
@@ -161,8 +196,9 @@ impl BlockOp {
             film: want_f,
         } = want;
         let (c, n, k1, k2) = (self.c, self.n(), self.k1(), self.k2());
-        let (r2, rs) = (self.g2.rows(), self.gs.rows());
-        let img = self.g1.image_len();
+        let r2 = self.g2.rows();
+        let ((g1f, g1x), (gsf, gsx)) = (self.split(&self.g1), self.split(&self.gs));
+        let (img, img_f) = (g1x.image_len(), g1f.image_len());
         let b = x.dim(0)?;
         let chunk = self.chunk(b, std::mem::size_of::<T>(), Pass::Backward);
         let n_chunks = b.div_ceil(chunk);
@@ -170,32 +206,37 @@ impl BlockOp {
         let w = w.detach();
         let w1 = w.narrow(0, 0, c * k1)?.reshape((c, k1))?;
         let w2 = w.narrow(0, c * k1, c * k2)?.reshape((c, k2))?;
-        // conv1's input gradient only for the rows of the channels in `dx_channels`.
-        let taps = |g: &Im2ColGeometry| g.kernel_h * g.kernel_w;
-        let dxc = &self.dx_channels;
-        let rows1 = dxc.start * taps(&self.g1)..dxc.end * taps(&self.g1);
-        let w1t: Vec<T> = transposed_vec(&w1.narrow(1, rows1.start, rows1.len())?)?;
-        let w2t: Vec<T> = transposed_vec(&w2.narrow(1, 0, r2 + rs)?)?;
+        // Input gradients for the rows of `x`'s channels only (the front's follow conv2's
+        // rows in the shortcut part and come first in conv1's).
+        let (r1, rs) = (g1x.rows(), gsx.rows());
+        let w1t: Vec<T> = transposed_vec(&w1.narrow(1, g1f.rows(), r1)?)?;
+        let w2t: Vec<T> = transposed_vec(&w2.narrow(1, 0, r2 + gsf.rows() + rs)?)?;
         let (w1t, w2t) = (
-            Mat::rows(&w1t, rows1.len(), c, c),
-            Mat::rows(&w2t, r2 + rs, c, c),
+            Mat::rows(&w1t, r1, c, c),
+            Mat::rows(&w2t, r2 + gsf.rows() + rs, c, c),
         );
-        let rows_s = r2 + dxc.start * taps(&self.gs)..r2 + dxc.end * taps(&self.gs);
+        let rows_s = r2 + gsf.rows()..r2 + gsf.rows() + rs;
         let mut dx = pool::zeroed::<T>(if want_x { b * img } else { 0 });
         let dx_chunks = optional_chunks(&mut dx, chunk * img, n_chunks);
         let ts: Vec<Tensor> = [x, h, y, dy]
             .into_iter()
             .chain(film)
+            .chain(self.front.as_ref())
             .map(|t| t.detach().contiguous())
             .collect::<candle_core::Result<_>>()?;
         let guards: Vec<_> = ts.iter().map(Tensor::storage_and_layout).collect();
         let sl = slices_of::<T>(&guards)?;
-        let (x, h, y, dy, film) = (sl[0], sl[1], sl[2], sl[3], sl.get(4).copied());
+        let (x, h, y, dy) = (sl[0], sl[1], sl[2], sl[3]);
+        let film_at = 4;
+        let front_at = film_at + usize::from(film.is_some());
+        let film = film.map(|_| sl[film_at]);
+        let front = self.front.as_ref().map(|_| sl[front_at]);
         let per = c * n;
         let parts = pool::map(dx_chunks, |ci, mut dx_c| {
             let (b0, bc) = (ci * chunk, chunk.min(b - ci * chunk));
             let bn = bc * n;
             let x_c = &x[b0 * img..(b0 + bc) * img];
+            let f_c = front.map(|f| &f[b0 * img_f..(b0 + bc) * img_f]);
             let span = b0 * per..(b0 + bc) * per;
             let (h_c, y_c, dy_c) = (&h[span.clone()], &y[span.clone()], &dy[span]);
             // FiLM: out = (1 + γ) ⊙ y + β, so dy → (1 + γ) ⊙ dy and the FiLM input's parts.
@@ -212,21 +253,26 @@ impl BlockOp {
             // Second matmul: y = relu(W2 @ [cols(h); cols(x); 1]).
             let d2 = to_matrix(&dy_c, Some(y_c), c, bc, n);
             let d2 = Mat::rows(&d2, c, bn, bn);
-            let dw2t = weight_grad_part(want_w, k2, d2, || self.cols2(h_c, x_c, bc))?;
+            let dw2t = weight_grad_part(want_w, k2, d2, || self.cols2(h_c, f_c, x_c, bc))?;
             let dc = matmul(w2t, d2)?; // (K2 + Ks, bc·N)
             let mut dh = vec![T::default(); bc * per];
             col2im(&dc[..r2 * bn], bc, &self.g2, &mut dh, false);
             if let Some(dx_c) = dx_c.as_deref_mut() {
-                let rows = &dc[rows_s.start * bn..rows_s.end * bn];
-                col2im_channels(rows, bc, &self.gs, dx_c, false, dxc.clone());
+                col2im(
+                    &dc[rows_s.start * bn..rows_s.end * bn],
+                    bc,
+                    &gsx,
+                    dx_c,
+                    false,
+                );
             }
             // First matmul: h = relu(W1 @ [cols(x); 1]).
             let d1 = to_matrix(&dh, Some(h_c), c, bc, n);
             let d1 = Mat::rows(&d1, c, bn, bn);
-            let dw1t = weight_grad_part(want_w, k1, d1, || self.cols1(x_c, bc))?;
-            if let Some(dx_c) = dx_c.as_deref_mut().filter(|_| !rows1.is_empty()) {
-                let dc = matmul(w1t, d1)?; // (rows of `dx_channels`, bc·N)
-                col2im_channels(&dc, bc, &self.g1, dx_c, false, dxc.clone());
+            let dw1t = weight_grad_part(want_w, k1, d1, || self.cols1(f_c, x_c, bc))?;
+            if let Some(dx_c) = dx_c.as_deref_mut() {
+                let dc = matmul(w1t, d1)?; // (rows of `x`'s channels, bc·N)
+                col2im(&dc, bc, &g1x, dx_c, false);
             }
             Ok(((dw1t, dw2t), dfilm))
         })?;
@@ -307,14 +353,17 @@ impl BlockOp {
         (s2, l2): (&CpuStorage, &Layout),
         film: Option<(&CpuStorage, &Layout)>,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let b = self.g1.batch(l1.shape())?;
+        let b = self.split(&self.g1).1.batch(l1.shape())?;
         let shape = Shape::from((b, self.c, self.g1.out_h(), self.g1.out_w()));
         let name = BlockOp::name(self);
+        let front = self.front.as_ref().map(Tensor::storage_and_layout);
         let out = with_float!(name, s1.dtype(), T => {
             let x = contiguous::<T>(s1, l1, name)?;
             let w = contiguous::<T>(s2, l2, name)?;
             let f = film.map(|(s, l)| contiguous::<T>(s, l, name)).transpose()?;
-            T::to_cpu_storage_owned(self.fwd(x, b, w, f)?)
+            let front = front.as_ref().map(|g| slices_of::<T>(std::slice::from_ref(g)));
+            let front = front.transpose()?.map(|v| v[0]);
+            T::to_cpu_storage_owned(self.fwd((front, x), b, w, f)?)
         });
         Ok((out, shape))
     }
@@ -437,24 +486,47 @@ pub fn residual_block_film(
     wt: BlockWeights<'_>,
     film: Option<&Tensor>,
 ) -> candle_core::Result<Tensor> {
-    residual_block_film_grad_channels(x, wt, film, 0..x.dim(1)?)
+    block(None, x, wt, film)
 }
 
-/// [`residual_block_film`] whose gradient for `x` covers the input channels `grad_channels`
-/// only and is zero for the others: for an input that stacks constant channels (a camera
-/// image) with tracked ones (a sentence map), whose constant part's gradient would be
-/// thrown away. The fused CPU op then skips those channels' share of the input-gradient
-/// product and scatter; elsewhere the gradient is computed whole.
-pub fn residual_block_film_grad_channels(
+/// [`residual_block_film`] on the channel stack `[front ⧺ x]` (`front` `(B, C_f, H, W)`,
+/// `x` `(B, C_x, H, W)`, the weights' input channels `C_f + C_x`) without building it:
+/// `residual_block_film(&cat_channels(front, x)?, wt, film)` with the same values, for a
+/// constant `front` such as a camera image under a sentence map.
+///
+/// On the CPU with f32/f64 the fused op reads the front's columns straight from `front`
+/// and gives only `x` a gradient: no stacked copy of the batch, and no input gradient for
+/// the constant channels. A `front` that tracks a gradient, or another device, takes the
+/// stacked path.
+pub fn residual_block_film_stacked(
+    front: &Tensor,
     x: &Tensor,
     wt: BlockWeights<'_>,
     film: Option<&Tensor>,
-    grad_channels: std::ops::Range<usize>,
 ) -> candle_core::Result<Tensor> {
-    let (b, c_in, h, w) = x.dims4()?;
-    if grad_channels.start > grad_channels.end || grad_channels.end > c_in {
-        candle_core::bail!("residual_block: grad_channels {grad_channels:?} outside 0..{c_in}")
+    let ((bf, _, hf, wf), (b, _, h, w)) = (front.dims4()?, x.dims4()?);
+    if (bf, hf, wf) != (b, h, w) {
+        candle_core::bail!(
+            "residual_block: front {:?} and x {:?} differ in batch or size",
+            front.shape(),
+            x.shape()
+        )
     }
+    if front.track_op() || !runs_custom_ops(x) || front.dtype() != x.dtype() {
+        return block(None, &cat_channels(front, x)?, wt, film);
+    }
+    block(Some(front), x, wt, film)
+}
+
+/// The block on `[front ⧺ x]` (`x` alone without a front); see [`residual_block_film`].
+fn block(
+    front: Option<&Tensor>,
+    x: &Tensor,
+    wt: BlockWeights<'_>,
+    film: Option<&Tensor>,
+) -> candle_core::Result<Tensor> {
+    let (b, c_x, h, w) = x.dims4()?;
+    let c_in = c_x + front.map_or(Ok(0), |f| f.dim(1))?;
     let c = wt.w1.dim(0)?;
     for (name, t, want) in [
         ("w1", wt.w1, vec![c, c_in, 3, 3]),
@@ -494,7 +566,7 @@ pub fn residual_block_film_grad_channels(
     let (oh, ow) = (g1.out_h(), g1.out_w());
     let g2 = geo(c, oh, ow, 3, 1, 1);
     let gs = geo(c_in, h, w, 1, 2, 0);
-    if !runs_custom_ops(x) {
+    if front.is_none() && !runs_custom_ops(x) {
         let o = ConvOptions {
             stride: 2,
             padding: 1,
@@ -537,7 +609,7 @@ pub fn residual_block_film_grad_channels(
         g2,
         gs,
         c,
-        dx_channels: grad_channels,
+        front: front.map(|f| f.detach().contiguous()).transpose()?,
         keep,
         kept: std::sync::Mutex::new(None),
     };

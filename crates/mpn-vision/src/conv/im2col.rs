@@ -224,20 +224,6 @@ fn push_im2col<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeomet
 /// col2im of a `(K, bc·N)` matrix into `dx` (`(bc, C, H, W)`, pre-zeroed); parallel over
 /// image planes when `par`.
 pub(super) fn col2im<T: Float>(cols: &[T], bc: usize, g: &Im2ColGeometry, dx: &mut [T], par: bool) {
-    col2im_channels(cols, bc, g, dx, par, 0..g.channels);
-}
-
-/// [`col2im`] of the rows of the input channels `channels` only: `cols` holds those rows,
-/// `(|channels|·k_h·k_w, bc·N)`, and the planes of the other channels of `dx` are left as
-/// they are (for inputs whose other channels are constants that want no gradient).
-pub(super) fn col2im_channels<T: Float>(
-    cols: &[T],
-    bc: usize,
-    g: &Im2ColGeometry,
-    dx: &mut [T],
-    par: bool,
-    channels: std::ops::Range<usize>,
-) {
     let (hw, n) = (g.height * g.width, g.pixels());
     if n == 0 || hw == 0 {
         return;
@@ -247,11 +233,8 @@ pub(super) fn col2im_channels<T: Float>(
     let spans: Vec<Option<RowSpan>> = (0..k2).map(|t| RowSpan::of(g, t)).collect();
     let f = |(pi, plane): (usize, &mut [T])| {
         let (bi, c) = (pi / g.channels, pi % g.channels);
-        if !channels.contains(&c) {
-            return;
-        }
         for (t, span) in spans.iter().enumerate() {
-            let r = (c - channels.start) * k2 + t;
+            let r = c * k2 + t;
             col2im_block(&cols[(r * bc + bi) * n..][..n], g, span.as_ref(), plane);
         }
     };

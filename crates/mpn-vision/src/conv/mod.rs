@@ -31,8 +31,8 @@
 //! conv2 + 1×1 shortcut + biases + ReLU as one stacked matmul — per chunk in one op, keeping
 //! `h` for its backward pass when a gradient is tracked; [`residual_block_film`] also
 //! applies FiLM inside the op, on each chunk while it is in cache, and
-//! [`residual_block_film_grad_channels`] gives the input's gradient for some of its
-//! channels only (the others being data, like a camera image's). [`Im2Col`] and
+//! [`residual_block_film_stacked`] runs it on a channel stack of a constant front (a camera
+//! image) and the input without building the stack. [`Im2Col`] and
 //! [`Col2Im`] are also exposed as differentiable custom ops on the whole batch (each the
 //! other's backward pass). Only the CPU device with f32 or f64 runs the custom ops; other
 //! devices and dtypes fall back to candle's `conv2d`.
@@ -40,7 +40,7 @@
 //! Files: `im2col` (geometry and the column kernels), `chunk` (batch chunks and the layout
 //! changes between matmul results and images), `gemm` (the products), `sum`
 //! ([`conv2d_sum`] and its one-input forms), `block` ([`residual_block`],
-//! [`residual_block_film`], [`residual_block_film_grad_channels`]), `film` (FiLM inside the
+//! [`residual_block_film`], [`residual_block_film_stacked`]), `film` (FiLM inside the
 //! block op), `cat` ([`cat_channels`]); this one holds the plumbing they share (element
 //! types, CPU slices, the dtype dispatch).
 //!
@@ -77,9 +77,7 @@ mod sum;
 
 use mpn_nn::pool;
 
-pub use block::{
-    residual_block, residual_block_film, residual_block_film_grad_channels, BlockWeights,
-};
+pub use block::{residual_block, residual_block_film, residual_block_film_stacked, BlockWeights};
 pub use cat::cat_channels;
 pub use chunk::CHUNK_BYTES;
 pub use im2col::{Col2Im, Im2Col, Im2ColGeometry};

@@ -521,17 +521,19 @@ fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()>
 }
 
 #[test]
-fn a_block_with_grad_channels_gives_those_channels_the_whole_gradient() -> candle_core::Result<()> {
-    use mpn_vision::conv::{residual_block_film, residual_block_film_grad_channels};
+fn a_block_on_a_constant_front_equals_the_block_on_the_stack() -> candle_core::Result<()> {
+    use mpn_vision::conv::{cat_channels, residual_block_film, residual_block_film_stacked};
     let dev = Device::Cpu;
     // The last case has enough images for several chunks per thread.
-    for (b, c_in, c, h, w, gc) in [
-        (3, 4, 5, 9, 8, 3..4),
-        (2, 5, 3, 7, 6, 1..3),
-        (1, 2, 3, 4, 4, 0..0),
-        (33, 4, 8, 12, 12, 2..4),
+    for (b, c_f, c_x, c, h, w) in [
+        (3, 3, 1, 5, 9, 8),
+        (2, 1, 2, 3, 7, 6),
+        (1, 2, 1, 3, 1, 2),
+        (33, 3, 1, 8, 12, 12),
     ] {
-        let x = Var::randn(0f64, 1., (b, c_in, h, w), &dev)?;
+        let c_in = c_f + c_x;
+        let front = Tensor::randn(0f64, 1., (b, c_f, h, w), &dev)?;
+        let x = Var::randn(0f64, 1., (b, c_x, h, w), &dev)?;
         let ws: Vec<Var> = [
             vec![c, c_in, 3, 3],
             vec![c],
@@ -545,9 +547,19 @@ fn a_block_with_grad_channels_gives_those_channels_the_whole_gradient() -> candl
         .collect::<candle_core::Result<_>>()?;
         let wt = block_weights(std::array::from_fn(|i| ws[i].as_tensor()));
         let film = Var::randn(0f64, 0.5, (b, 2 * c), &dev)?;
-        let whole = residual_block_film(&x, wt, Some(&film))?;
-        let part = residual_block_film_grad_channels(&x, wt, Some(&film), gc.clone())?;
-        assert_eq!(rel_diff(&whole, &part), 0.0, "forward ({b}, {c_in}, {c})");
+        let whole = residual_block_film(&cat_channels(&front, &x)?, wt, Some(&film))?;
+        let part = residual_block_film_stacked(&front, &x, wt, Some(&film))?;
+        let case = format!("({b}, {c_f} + {c_x}, {c}, {h}, {w})");
+        assert_eq!(rel_diff(&whole, &part), 0.0, "forward {case}");
+        // Without any gradient tracked (evaluation) too.
+        let plain_ws: [Tensor; 6] = std::array::from_fn(|i| ws[i].detach());
+        let plain = residual_block_film_stacked(
+            &front,
+            &x.detach(),
+            block_weights(plain_ws.each_ref()),
+            Some(&film.detach()),
+        )?;
+        assert_eq!(rel_diff(&whole, &plain), 0.0, "untracked forward {case}");
         let r = Tensor::randn(0f64, 1., whole.dims(), &dev)?;
         let ga = (&whole * &r)?.sum_all()?.backward()?;
         let gb = (&part * &r)?.sum_all()?.backward()?;
@@ -557,37 +569,37 @@ fn a_block_with_grad_channels_gives_those_channels_the_whole_gradient() -> candl
                 .zip(ws.iter()),
         ) {
             let (a, t) = (ga.get(v).unwrap(), gb.get(v).unwrap());
-            assert_eq!(rel_diff(a, t), 0.0, "grad of {name} ({b}, {c_in}, {c})");
+            assert_eq!(rel_diff(a, t), 0.0, "grad of {name} {case}");
         }
         let (dx_whole, dx_part) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
-        for ch in 0..c_in {
-            let (a, p) = (dx_whole.narrow(1, ch, 1)?, dx_part.narrow(1, ch, 1)?);
-            if gc.contains(&ch) {
-                let d = rel_diff(&a, &p);
-                assert!(
-                    d < 1e-12,
-                    "dx channel {ch} differs by {d:e} ({b}, {c_in}, {c})"
-                );
-            } else {
-                let max = p.abs()?.max_all()?.to_scalar::<f64>()?;
-                assert_eq!(max, 0.0, "dx channel {ch} outside {gc:?}");
-            }
-        }
+        assert_eq!(dx_part.dims(), x.dims());
+        let d = rel_diff(dx_whole, dx_part);
+        assert!(d < 1e-12, "grad of x differs by {d:e} {case}");
+        // A front that tracks a gradient takes the stacked path and gets its gradient.
+        let fv = Var::from_tensor(&front)?;
+        let tracked = residual_block_film_stacked(&fv, &x, wt, Some(&film))?;
+        assert_eq!(rel_diff(&whole, &tracked), 0.0, "tracked front {case}");
+        let g = (&tracked * &r)?.sum_all()?.backward()?;
+        assert!(
+            g.get(&fv).is_some(),
+            "no gradient for a tracked front {case}"
+        );
     }
-    // A range past the input's channels is an error naming the argument.
-    let x = Tensor::zeros((1, 2, 4, 4), DType::F32, &dev)?;
+    // A front of another batch or size is an error naming it.
+    let x = Tensor::zeros((2, 1, 4, 4), DType::F32, &dev)?;
+    let front = Tensor::zeros((2, 3, 4, 5), DType::F32, &dev)?;
     let ws: [Tensor; 6] = [
-        Tensor::zeros((3, 2, 3, 3), DType::F32, &dev)?,
+        Tensor::zeros((3, 4, 3, 3), DType::F32, &dev)?,
         Tensor::zeros(3, DType::F32, &dev)?,
         Tensor::zeros((3, 3, 3, 3), DType::F32, &dev)?,
         Tensor::zeros(3, DType::F32, &dev)?,
-        Tensor::zeros((3, 2, 1, 1), DType::F32, &dev)?,
+        Tensor::zeros((3, 4, 1, 1), DType::F32, &dev)?,
         Tensor::zeros(3, DType::F32, &dev)?,
     ];
-    let e = residual_block_film_grad_channels(&x, block_weights(ws.each_ref()), None, 1..3)
+    let e = residual_block_film_stacked(&front, &x, block_weights(ws.each_ref()), None)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("grad_channels"), "{e}");
+    assert!(e.contains("front"), "{e}");
     Ok(())
 }
 
