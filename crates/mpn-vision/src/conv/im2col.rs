@@ -198,6 +198,11 @@ fn col2im_block<T: Float>(src: &[T], g: &Im2ColGeometry, span: Option<&RowSpan>,
             for (d, v) in drow[iw0..iw0 + len].iter_mut().zip(srow) {
                 *d += *v;
             }
+        } else if s == 2 && drow.len() - iw0 >= 2 * len {
+            // A constant stride the compiler unrolls without `step_by`'s per-item checks.
+            for (d, v) in drow[iw0..iw0 + 2 * len].chunks_exact_mut(2).zip(srow) {
+                d[0] += *v;
+            }
         } else {
             for (d, v) in drow[iw0..].iter_mut().step_by(s).zip(srow) {
                 *d += *v;
