@@ -2,7 +2,8 @@
 
 use crate::{Error, Result};
 use candle_core::{DType, Module, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
+use mpn_nn::Linear;
 use mpn_nn::{DropoutRng, SeededDropout};
 use serde::{Deserialize, Serialize};
 
@@ -224,7 +225,7 @@ impl NgramCnn {
                 bias,
             });
         }
-        let proj = candle_nn::linear(cfg.pooled_dim(), cfg.out_dim, vb.pp("proj"))?;
+        let proj = Linear::new(cfg.pooled_dim(), cfg.out_dim, vb.pp("proj"))?;
         Ok(Self {
             cfg: cfg.clone(),
             embeddings,
@@ -293,9 +294,7 @@ impl NgramCnn {
                 .reshape((b * l, d))?
                 .index_select(&rows, 0)?
                 .reshape((b * t, bank.n * d))?;
-            let y = windows
-                .matmul(&bank.weight_t)?
-                .broadcast_add(&bank.bias)?
+            let y = mpn_nn::add_bias(&windows.matmul(&bank.weight_t)?, &bank.bias)?
                 .relu()?
                 .reshape((b, t, self.cfg.filters))?;
             pooled.push(y.max(1)?); // max over time: (B, filters)

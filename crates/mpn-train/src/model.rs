@@ -14,9 +14,10 @@
 //! joints and the gripper.
 
 use candle_core::{DType, Device, Module, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
 use mpn_dmp::{Dmp, DmpConfig, DmpParams};
 use mpn_lang::{NgramCnn, NgramCnnConfig, SentenceEncoder};
+use mpn_nn::Linear;
 use mpn_nn::{DropoutRng, SeededDropout};
 use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
 use serde::{Deserialize, Serialize};
@@ -263,8 +264,8 @@ impl Mlp {
         vb: VarBuilder<'_>,
     ) -> Result<Self> {
         Ok(Self {
-            l1: candle_nn::linear(input, hidden, vb.pp("l1"))?,
-            l2: candle_nn::linear(hidden, out, vb.pp("l2"))?,
+            l1: Linear::new(input, hidden, vb.pp("l1"))?,
+            l2: Linear::new(hidden, out, vb.pp("l2"))?,
             dropout,
         })
     }
@@ -321,7 +322,7 @@ impl Mpn {
         cfg.validate()?;
         let language = NgramCnn::new(&cfg.language, embeddings, vb.pp("language"))?;
         let vision = ResidualEncoder::new(&cfg.vision, vb.pp("vision"))?;
-        let shared = candle_nn::linear(vision.out_dim(), cfg.hidden, vb.pp("shared"))?;
+        let shared = Linear::new(vision.out_dim(), cfg.hidden, vb.pp("shared"))?;
         let k = cfg.dmp.basis;
         let weights_head = Mlp::new(
             cfg.hidden,

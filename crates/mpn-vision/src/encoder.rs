@@ -6,7 +6,8 @@ use crate::conv::{
 };
 use crate::{Error, Result};
 use candle_core::{Module, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
+use mpn_nn::Linear;
 use mpn_nn::{DropoutRng, SeededDropout};
 use serde::{Deserialize, Serialize};
 
@@ -377,11 +378,7 @@ impl ResidualEncoder {
         cfg.validate()?;
         let hw = cfg.image_height * cfg.image_width;
         let sentence_map = if cfg.sentence_channel {
-            Some(candle_nn::linear(
-                cfg.sentence_dim,
-                hw,
-                vb.pp("sentence_map"),
-            )?)
+            Some(Linear::new(cfg.sentence_dim, hw, vb.pp("sentence_map"))?)
         } else {
             None
         };
@@ -391,15 +388,11 @@ impl ResidualEncoder {
         for (i, &c) in cfg.channels.iter().enumerate() {
             blocks.push(ResidualBlock::new(c_in, c, vb.pp("blocks").pp(i))?);
             if cfg.film {
-                film.push(candle_nn::linear(
-                    cfg.sentence_dim,
-                    2 * c,
-                    vb.pp("film").pp(i),
-                )?);
+                film.push(Linear::new(cfg.sentence_dim, 2 * c, vb.pp("film").pp(i))?);
             }
             c_in = c;
         }
-        let head = candle_nn::linear(cfg.pooled_dim(), cfg.out_dim, vb.pp("head"))?;
+        let head = Linear::new(cfg.pooled_dim(), cfg.out_dim, vb.pp("head"))?;
         Ok(Self {
             cfg: cfg.clone(),
             sentence_map,
