@@ -133,10 +133,11 @@ impl RowSpan {
 fn push_im2col_block<T: Float>(
     plane: &[T],
     g: &Im2ColGeometry,
+    (oh_n, ow_n): (usize, usize),
     span: Option<&RowSpan>,
     dst: &mut Vec<T>,
 ) {
-    let (w, s, p, oh_n, ow_n) = (g.width, g.stride, g.padding, g.out_h(), g.out_w());
+    let (w, s, p) = (g.width, g.stride, g.padding);
     let zero = T::default();
     let pad = |dst: &mut Vec<T>, k: usize| dst.resize(dst.len() + k, zero);
     let Some(span) = span else {
@@ -217,11 +218,13 @@ fn push_im2col<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeomet
     let hw = g.height * g.width;
     let k2 = g.kernel_h * g.kernel_w;
     cols.reserve(g.rows() * bc * g.pixels());
+    // A row's span depends on its kernel tap alone: worked out once per tap.
+    let spans: Vec<Option<RowSpan>> = (0..k2).map(|t| RowSpan::of(g, t)).collect();
+    let out = (g.out_h(), g.out_w());
     for r in 0..g.rows() {
-        let span = RowSpan::of(g, r);
         for bi in 0..bc {
             let plane = &x[(bi * g.channels + r / k2) * hw..][..hw];
-            push_im2col_block(plane, g, span.as_ref(), cols);
+            push_im2col_block(plane, g, out, spans[r % k2].as_ref(), cols);
         }
     }
 }
