@@ -10,16 +10,19 @@
 //! Two more pieces serve the encoders' speed: [`tanh`], candle's `tanh` with the same values
 //! and gradients but vectorised (both encoders' `tanh` activation), and [`pool`], the
 //! thread pool (candle's own) that the custom CPU ops of `mpn-vision` and [`tanh`] run on;
-//! and [`Linear`], candle's linear layer with its bias added by one op ([`add_bias`]), whose
-//! backward pass is one row sum instead of candle's broadcast node.
+//! [`Linear`], candle's linear layer with its bias added by one op ([`add_bias`]), whose
+//! backward pass is one row sum instead of candle's broadcast node; and
+//! [`softmax_last_dim`], candle's softmax values with the softmax's own backward pass.
 
 mod dropout;
 mod error;
 mod linear;
 pub mod pool;
+mod softmax;
 mod tanh;
 
 pub use dropout::{DropoutRng, SeededDropout};
 pub use error::{Error, Result};
 pub use linear::{add_bias, Linear};
+pub use softmax::softmax_last_dim;
 pub use tanh::tanh;

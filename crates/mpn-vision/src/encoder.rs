@@ -460,8 +460,8 @@ impl ResidualEncoder {
 fn spatial_soft_argmax(x: &Tensor) -> Result<Tensor> {
     let (b, c, h, w) = x.dims4()?;
     let flat = x.reshape((b, c, h * w))?;
-    // `softmax_last_dim` has no backward; the composed softmax does.
-    let p = candle_nn::ops::softmax(&flat, candle_core::D::Minus1)?;
+    // candle's softmax values, with one backward op instead of its five nodes'.
+    let p = mpn_nn::softmax_last_dim(&flat)?;
     let coord = |i: usize, n: usize| {
         if n > 1 {
             2.0 * i as f32 / (n - 1) as f32 - 1.0
