@@ -461,17 +461,7 @@ fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()>
     // The last case has enough images for several chunks per thread.
     for (b, c_in, c, h, w) in [(5, 4, 6, 9, 8), (1, 2, 3, 1, 2), (40, 4, 16, 24, 24)] {
         let x = Var::randn(0f32, 1., (b, c_in, h, w), &dev)?;
-        let ws: Vec<Var> = [
-            vec![c, c_in, 3, 3],
-            vec![c],
-            vec![c, c, 3, 3],
-            vec![c],
-            vec![c, c_in, 1, 1],
-            vec![c],
-        ]
-        .into_iter()
-        .map(|s| Var::randn(0f32, 0.5, s, &dev))
-        .collect::<candle_core::Result<_>>()?;
+        let ws = block_vars(c_in, c, DType::F32, &dev)?;
         let wt = block_weights(std::array::from_fn(|i| ws[i].as_tensor()));
         let film = Var::randn(0f32, 0.5, (b, 2 * c), &dev)?;
         let ours = residual_block_film(&x, wt, Some(&film))?;
@@ -534,17 +524,7 @@ fn a_block_on_a_constant_front_equals_the_block_on_the_stack() -> candle_core::R
         let c_in = c_f + c_x;
         let front = Tensor::randn(0f64, 1., (b, c_f, h, w), &dev)?;
         let x = Var::randn(0f64, 1., (b, c_x, h, w), &dev)?;
-        let ws: Vec<Var> = [
-            vec![c, c_in, 3, 3],
-            vec![c],
-            vec![c, c, 3, 3],
-            vec![c],
-            vec![c, c_in, 1, 1],
-            vec![c],
-        ]
-        .into_iter()
-        .map(|s| Var::randn(0f64, 0.5, s, &dev))
-        .collect::<candle_core::Result<_>>()?;
+        let ws = block_vars(c_in, c, DType::F64, &dev)?;
         let wt = block_weights(std::array::from_fn(|i| ws[i].as_tensor()));
         let film = Var::randn(0f64, 0.5, (b, 2 * c), &dev)?;
         let whole = residual_block_film(&cat_channels(&front, &x)?, wt, Some(&film))?;
@@ -601,6 +581,21 @@ fn a_block_on_a_constant_front_equals_the_block_on_the_stack() -> candle_core::R
         .to_string();
     assert!(e.contains("front"), "{e}");
     Ok(())
+}
+
+/// Random weights of a `c_in → c` residual block as variables, in [`block_weights`]' order.
+fn block_vars(c_in: usize, c: usize, dtype: DType, dev: &Device) -> candle_core::Result<Vec<Var>> {
+    [
+        vec![c, c_in, 3, 3],
+        vec![c],
+        vec![c, c, 3, 3],
+        vec![c],
+        vec![c, c_in, 1, 1],
+        vec![c],
+    ]
+    .into_iter()
+    .map(|s| Var::from_tensor(&Tensor::randn(0f32, 0.5, s, dev)?.to_dtype(dtype)?))
+    .collect()
 }
 
 /// A block's six weights in the order w1, b1, w2, b2, ws, bs.
