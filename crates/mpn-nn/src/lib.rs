@@ -14,6 +14,7 @@
 //! backward pass is one row sum instead of candle's broadcast node; and
 //! [`softmax_last_dim`], candle's softmax values with the softmax's own backward pass.
 
+mod cpu;
 mod dropout;
 mod error;
 mod linear;

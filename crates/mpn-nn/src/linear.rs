@@ -55,17 +55,15 @@ impl CustomOp2 for AddBias {
         let dy = y.track_op().then(|| grad.clone());
         let db = if b.track_op() {
             let n = b.elem_count();
-            let g = grad
-                .detach()
-                .contiguous()?
-                .flatten_all()?
-                .to_vec1::<f32>()?;
-            let mut sum = vec![0f32; n];
-            for row in g.chunks_exact(n.max(1)) {
-                for (s, v) in sum.iter_mut().zip(row) {
-                    *s += *v;
+            let sum = crate::cpu::with_f32(grad, "mpn-add-bias", |g| {
+                let mut sum = vec![0f32; n];
+                for row in g.chunks_exact(n.max(1)) {
+                    for (s, v) in sum.iter_mut().zip(row) {
+                        *s += *v;
+                    }
                 }
-            }
+                Ok(sum)
+            })?;
             Some(Tensor::from_vec(sum, b.shape(), b.device())?)
         } else {
             None

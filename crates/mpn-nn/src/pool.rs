@@ -1,5 +1,5 @@
-//! The threads that the custom CPU ops of the encoders (convolutions, `tanh`) run their
-//! pieces on: candle's own CPU pool, the one its element-wise ops use, so that a step does
+//! The threads that the custom CPU ops of the encoders (convolutions, `tanh`, the softmax)
+//! and the optimizer's in-place passes run their pieces on: candle's own CPU pool, the one its element-wise ops use, so that a step does
 //! not keep two pools busy on the same cores (candle's workers spin for a while after each
 //! of its ops, and rayon's threads would have to share the cores with that spinning).
 
@@ -55,6 +55,25 @@ where
         .collect()
 }
 
+/// `f(offset, piece)` over `xs` in pieces of `piece` elements on the pool, `offset` being
+/// the piece's first index; on the calling thread alone when `xs` is one piece.
+pub fn pieces<T: Send>(
+    xs: &mut [T],
+    piece: usize,
+    f: impl Fn(usize, &mut [T]) + Sync,
+) -> candle_core::Result<()> {
+    let piece = piece.max(1);
+    if xs.len() <= piece {
+        f(0, xs);
+        return Ok(());
+    }
+    map(xs.chunks_mut(piece).collect(), |i, p| {
+        f(i * piece, p);
+        Ok(())
+    })?;
+    Ok(())
+}
+
 /// A zeroed vector of `len` elements, zeroed in pieces over [`threads`] threads: the ops'
 /// large output and gradient buffers are otherwise zeroed, and their fresh pages faulted
 /// in, by the calling thread alone while the others wait.
@@ -102,6 +121,20 @@ mod tests {
             Ok(x)
         });
         assert!(r.unwrap_err().to_string().contains("item 7"));
+    }
+
+    #[test]
+    fn pieces_cover_the_slice_once_with_their_offsets() {
+        for (len, piece) in [(0, 4), (3, 4), (4, 4), (1001, 64), (5, 0)] {
+            let mut v = vec![0usize; len];
+            pieces(&mut v, piece, |off, p| {
+                for (i, x) in p.iter_mut().enumerate() {
+                    *x += off + i + 1;
+                }
+            })
+            .unwrap();
+            assert_eq!(v, (1..=len).collect::<Vec<_>>(), "len {len}, piece {piece}");
+        }
     }
 
     #[test]

@@ -187,19 +187,6 @@ fn tanh_grad_in_place(g: &mut [f32], t: &[f32]) {
     }
 }
 
-/// `f(offset, piece)` over `xs` in pieces of [`PIECE`] on the [`pool`].
-fn in_pieces(xs: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync) -> candle_core::Result<()> {
-    if xs.len() <= PIECE {
-        f(0, xs);
-        return Ok(());
-    }
-    pool::map(xs.chunks_mut(PIECE).collect(), |i, piece| {
-        f(i * PIECE, piece);
-        Ok(())
-    })?;
-    Ok(())
-}
-
 /// The custom op (CPU, f32).
 struct Tanh;
 
@@ -213,18 +200,19 @@ impl CustomOp1 for Tanh {
             candle_core::bail!("mpn-tanh: input must be contiguous")
         };
         let mut out = s.as_slice::<f32>()?[a..b].to_vec();
-        in_pieces(&mut out, |_, p| tanh_in_place(p))?;
+        pool::pieces(&mut out, PIECE, |_, p| tanh_in_place(p))?;
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
 
     fn bwd(&self, _x: &Tensor, t: &Tensor, g: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        let t = t.detach().contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let mut d = g.detach().contiguous()?.flatten_all()?.to_vec1::<f32>()?;
-        if t.len() != d.len() {
-            candle_core::bail!("mpn-tanh: gradient of {} values for {}", d.len(), t.len())
-        }
-        in_pieces(&mut d, |start, p| {
-            tanh_grad_in_place(p, &t[start..start + p.len()])
+        crate::cpu::with_f32(t, "mpn-tanh", |t| {
+            if t.len() != d.len() {
+                candle_core::bail!("mpn-tanh: gradient of {} values for {}", d.len(), t.len())
+            }
+            pool::pieces(&mut d, PIECE, |start, p| {
+                tanh_grad_in_place(p, &t[start..start + p.len()])
+            })
         })?;
         Ok(Some(Tensor::from_vec(d, g.shape(), g.device())?))
     }

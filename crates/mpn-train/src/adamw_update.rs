@@ -24,6 +24,10 @@ fn values_mut<'a>(s: &'a mut CpuStorage, l: &Layout, op: &str) -> Result<&'a mut
     Ok(&mut v[a..b])
 }
 
+/// Elements per piece of a pass on candle's pool: a large parameter (the sentence map's)
+/// is updated by both threads, element by element as before, so with the same bits.
+const PIECE: usize = 1 << 15;
+
 /// A moment update in place: `m ← m·β + g·(1 − β)` (first moment), or with `g²` (second).
 struct Moment {
     name: &'static str,
@@ -42,11 +46,12 @@ impl InplaceOp2 for Moment {
         if m.len() != g.len() {
             bail!("{}: moment and gradient sizes differ", self.name)
         }
-        for (m, &g) in m.iter_mut().zip(g) {
-            let g = if self.squared { g * g } else { g };
-            *m = (*m * self.beta + 0.0) + (g * self.one_minus + 0.0);
-        }
-        Ok(())
+        mpn_nn::pool::pieces(m, PIECE, |at, m| {
+            for (m, &g) in m.iter_mut().zip(&g[at..]) {
+                let g = if self.squared { g * g } else { g };
+                *m = (*m * self.beta + 0.0) + (g * self.one_minus + 0.0);
+            }
+        })
     }
 }
 
@@ -79,12 +84,13 @@ impl InplaceOp3 for Update {
         if theta.len() != m.len() || theta.len() != v.len() {
             bail!("{}: parameter and moment sizes differ", self.name())
         }
-        for ((t, &m), &v) in theta.iter_mut().zip(m).zip(v) {
-            let update =
-                (m * self.scale_m + 0.0) / ((v * self.scale_v + 0.0).sqrt() * 1.0 + self.eps);
-            *t = (*t * self.decay + 0.0) - (update * self.lr + 0.0);
-        }
-        Ok(())
+        mpn_nn::pool::pieces(theta, PIECE, |at, theta| {
+            for ((t, &m), &v) in theta.iter_mut().zip(&m[at..]).zip(&v[at..]) {
+                let update =
+                    (m * self.scale_m + 0.0) / ((v * self.scale_v + 0.0).sqrt() * 1.0 + self.eps);
+                *t = (*t * self.decay + 0.0) - (update * self.lr + 0.0);
+            }
+        })
     }
 }
 
@@ -186,7 +192,8 @@ mod tests {
     #[test]
     fn in_place_passes_equal_the_tensor_ops() -> Result<()> {
         let dev = Device::Cpu;
-        let n = 1000;
+        // Past one piece, so that the passes run on the pool too.
+        let n = 2 * PIECE + 1000;
         let draw = |seed: u64, scale: f64| -> Result<Tensor> {
             let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
             let v: Vec<f32> = (0..n)
