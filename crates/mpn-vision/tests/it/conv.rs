@@ -555,6 +555,21 @@ fn a_block_on_a_constant_front_equals_the_block_on_the_stack() -> candle_core::R
         assert_eq!(dx_part.dims(), x.dims());
         let d = rel_diff(dx_whole, dx_part);
         assert!(d < 1e-12, "grad of x differs by {d:e} {case}");
+        // Without FiLM (the op's two-input form) too.
+        let whole_plain = residual_block_film(&cat_channels(&front, &x)?, wt, None)?;
+        let part_plain = residual_block_film_stacked(&front, &x, wt, None)?;
+        let case_plain = format!("without FiLM {case}");
+        assert_eq!(
+            rel_diff(&whole_plain, &part_plain),
+            0.0,
+            "forward {case_plain}"
+        );
+        let ga = (&whole_plain * &r)?.sum_all()?.backward()?;
+        let gb = (&part_plain * &r)?.sum_all()?.backward()?;
+        for v in [&x].into_iter().chain(ws.iter()) {
+            let d = rel_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
+            assert!(d < 1e-12, "a gradient differs by {d:e} {case_plain}");
+        }
         // A front that tracks a gradient takes the stacked path and gets its gradient.
         let fv = Var::from_tensor(&front)?;
         let tracked = residual_block_film_stacked(&fv, &x, wt, Some(&film))?;
