@@ -1,7 +1,19 @@
-//! Reading a CPU tensor's values in place, for the custom ops' backward passes (a
+//! Reading the f32 values of a CPU storage or tensor in place, for the custom ops (a
 //! `to_vec1` would copy the whole tensor first).
 
-use candle_core::{Storage, Tensor};
+use candle_core::{CpuStorage, Layout, Storage, Tensor};
+
+/// The contiguous f32 values of a CPU storage with layout `l`, or an error naming `op`.
+pub(crate) fn values<'a>(
+    s: &'a CpuStorage,
+    l: &Layout,
+    op: &str,
+) -> candle_core::Result<&'a [f32]> {
+    let Some((a, b)) = l.contiguous_offsets() else {
+        candle_core::bail!("{op}: expects a contiguous CPU tensor")
+    };
+    Ok(&s.as_slice::<f32>()?[a..b])
+}
 
 /// `f` of the contiguous f32 values of the CPU tensor `t` (made contiguous first if it is
 /// not), borrowed from its storage.
@@ -12,8 +24,8 @@ pub(crate) fn with_f32<R>(
 ) -> candle_core::Result<R> {
     let t = t.detach().contiguous()?;
     let (storage, layout) = t.storage_and_layout();
-    let (Storage::Cpu(cs), Some((a, b))) = (&*storage, layout.contiguous_offsets()) else {
+    let Storage::Cpu(cs) = &*storage else {
         candle_core::bail!("{op}: expects a contiguous CPU tensor")
     };
-    f(&cs.as_slice::<f32>()?[a..b])
+    f(values(cs, layout, op)?)
 }

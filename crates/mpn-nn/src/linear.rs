@@ -26,14 +26,8 @@ impl CustomOp2 for AddBias {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (Some((a1, e1)), Some((a2, e2))) = (l1.contiguous_offsets(), l2.contiguous_offsets())
-        else {
-            candle_core::bail!("mpn-add-bias: inputs must be contiguous")
-        };
-        let (y, b) = (
-            &s1.as_slice::<f32>()?[a1..e1],
-            &s2.as_slice::<f32>()?[a2..e2],
-        );
+        let y = crate::cpu::values(s1, l1, self.name())?;
+        let b = crate::cpu::values(s2, l2, self.name())?;
         let n = b.len();
         if n == 0 || y.len() % n != 0 {
             candle_core::bail!("mpn-add-bias: {:?} + bias {:?}", l1.shape(), l2.shape())

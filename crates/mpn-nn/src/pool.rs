@@ -1,7 +1,8 @@
 //! The threads that the custom CPU ops of the encoders (convolutions, `tanh`, the softmax)
-//! and the optimizer's in-place passes run their pieces on: candle's own CPU pool, the one its element-wise ops use, so that a step does
-//! not keep two pools busy on the same cores (candle's workers spin for a while after each
-//! of its ops, and rayon's threads would have to share the cores with that spinning).
+//! and the optimizer's in-place passes run their pieces on: candle's own CPU pool, the one
+//! its element-wise ops use, so that a step does not keep two pools busy on the same cores
+//! (candle's workers spin for a while after each of its ops, and rayon's threads would have
+//! to share the cores with that spinning).
 
 use std::mem::MaybeUninit;
 use std::sync::Mutex;

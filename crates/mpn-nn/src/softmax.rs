@@ -30,13 +30,8 @@ impl CustomOp2 for SoftmaxGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let Some((a, b)) = l2.contiguous_offsets() else {
-            candle_core::bail!("mpn-softmax: values must be contiguous")
-        };
-        Ok((
-            CpuStorage::F32(s2.as_slice::<f32>()?[a..b].to_vec()),
-            l2.shape().clone(),
-        ))
+        let p = crate::cpu::values(s2, l2, self.name())?;
+        Ok((CpuStorage::F32(p.to_vec()), l2.shape().clone()))
     }
 
     fn bwd(

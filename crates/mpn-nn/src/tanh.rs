@@ -196,10 +196,7 @@ impl CustomOp1 for Tanh {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let Some((a, b)) = l.contiguous_offsets() else {
-            candle_core::bail!("mpn-tanh: input must be contiguous")
-        };
-        let mut out = s.as_slice::<f32>()?[a..b].to_vec();
+        let mut out = crate::cpu::values(s, l, self.name())?.to_vec();
         pool::pieces(&mut out, PIECE, |_, p| tanh_in_place(p))?;
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }

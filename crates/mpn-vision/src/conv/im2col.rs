@@ -110,6 +110,15 @@ struct RowSpan {
 }
 
 impl RowSpan {
+    /// The spans of the first `k_h·k_w` rows, one per kernel tap: a row's span depends on
+    /// its tap alone (row `r` has the span of tap `r mod k_h·k_w`), so the kernels work
+    /// them out once per call instead of once per row and image.
+    fn per_tap(g: &Im2ColGeometry) -> Vec<Option<Self>> {
+        (0..g.kernel_h * g.kernel_w)
+            .map(|t| Self::of(g, t))
+            .collect()
+    }
+
     fn of(g: &Im2ColGeometry, r: usize) -> Option<Self> {
         let (s, p) = (g.stride, g.padding);
         let (i, j) = ((r / g.kernel_w) % g.kernel_h, r % g.kernel_w);
@@ -218,8 +227,7 @@ fn push_im2col<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeomet
     let hw = g.height * g.width;
     let k2 = g.kernel_h * g.kernel_w;
     cols.reserve(g.rows() * bc * g.pixels());
-    // A row's span depends on its kernel tap alone: worked out once per tap.
-    let spans: Vec<Option<RowSpan>> = (0..k2).map(|t| RowSpan::of(g, t)).collect();
+    let spans = RowSpan::per_tap(g);
     let out = (g.out_h(), g.out_w());
     for r in 0..g.rows() {
         for bi in 0..bc {
@@ -237,8 +245,7 @@ pub(super) fn col2im<T: Float>(cols: &[T], bc: usize, g: &Im2ColGeometry, dx: &m
         return;
     }
     let k2 = g.kernel_h * g.kernel_w;
-    // A row's span depends on its kernel tap alone: worked out once per tap, not per plane.
-    let spans: Vec<Option<RowSpan>> = (0..k2).map(|t| RowSpan::of(g, t)).collect();
+    let spans = RowSpan::per_tap(g);
     let f = |(pi, plane): (usize, &mut [T])| {
         let (bi, c) = (pi / g.channels, pi % g.channels);
         for (t, span) in spans.iter().enumerate() {
