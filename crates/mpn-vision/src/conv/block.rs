@@ -254,12 +254,12 @@ impl BlockOp {
             let d2 = to_matrix(&dy_c, Some(y_c), c, bc, n);
             let d2 = Mat::rows(&d2, c, bn, bn);
             let dw2t = weight_grad_part(want_w, k2, d2, || self.cols2(h_c, f_c, x_c, bc))?;
-            let dc = matmul(w2t, d2)?; // (K2 + Ks, bc·N)
+            let mut dc = matmul(w2t, d2)?; // (K2 + Ks, bc·N)
             let mut dh = vec![T::default(); bc * per];
-            col2im(&dc[..r2 * bn], bc, &self.g2, &mut dh, false);
+            col2im(&mut dc[..r2 * bn], bc, &self.g2, &mut dh, false);
             if let Some(dx_c) = dx_c.as_deref_mut() {
                 col2im(
-                    &dc[rows_s.start * bn..rows_s.end * bn],
+                    &mut dc[rows_s.start * bn..rows_s.end * bn],
                     bc,
                     &gsx,
                     dx_c,
@@ -271,8 +271,8 @@ impl BlockOp {
             let d1 = Mat::rows(&d1, c, bn, bn);
             let dw1t = weight_grad_part(want_w, k1, d1, || self.cols1(f_c, x_c, bc))?;
             if let Some(dx_c) = dx_c.as_deref_mut() {
-                let dc = matmul(w1t, d1)?; // (rows of `x`'s channels, bc·N)
-                col2im(&dc, bc, &g1x, dx_c, false);
+                let mut dc = matmul(w1t, d1)?; // (rows of `x`'s channels, bc·N)
+                col2im(&mut dc, bc, &g1x, dx_c, false);
             }
             Ok(((dw1t, dw2t), dfilm))
         })?;

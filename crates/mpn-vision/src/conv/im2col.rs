@@ -5,6 +5,7 @@ use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor, WithDType};
 use rayon::prelude::*;
 
+use super::stretch::Stretches;
 use super::{contiguous, Float};
 
 /// Geometry of an im2col / col2im transform on `(B, C, H, W)` images (dilation 1, one group).
@@ -154,28 +155,6 @@ fn push_im2col_block<T: Float>(
         return;
     };
     let len = span.cols.len();
-    if s == 1 && ow_n == w && !span.rows.is_empty() {
-        // Output and input rows have the same pitch: the valid values of the whole row lie
-        // in one stretch of the plane, copied at once (one call instead of one per output
-        // row, which dominates for narrow images); the few copied values that belong to
-        // the padding (the first/last columns of the middle rows) are then zeroed.
-        let start = span.rows.start * w + span.cols.start;
-        let end = (span.rows.end - 1) * w + span.cols.end;
-        let src = (span.rows.start + span.i - p) * w + span.iw0;
-        let b0 = dst.len();
-        pad(dst, start);
-        dst.extend_from_slice(&plane[src..src + (end - start)]);
-        let block = &mut dst[b0..];
-        for oh in span.rows.clone() {
-            let row = oh * w;
-            let edges = (row..row + span.cols.start).chain(row + span.cols.end..row + w);
-            for q in edges.filter(|q| (start..end).contains(q)) {
-                block[q] = zero;
-            }
-        }
-        pad(dst, oh_n * ow_n - end);
-        return;
-    }
     pad(dst, span.rows.start * ow_n);
     for oh in span.rows.clone() {
         let src = &plane[(oh * s + span.i - p) * w + span.iw0..];
@@ -222,11 +201,15 @@ fn col2im_block<T: Float>(src: &[T], g: &Im2ColGeometry, span: Option<&RowSpan>,
 }
 
 /// Appends the im2col of the `bc` images in `x` (`(bc, C, H, W)`, contiguous), the
-/// `(K, bc·N)` matrix, to `cols` row by row.
+/// `(K, bc·N)` matrix, to `cols` row by row: as whole stretches of the planes where the
+/// geometry allows ([`Stretches`]), else one output row at a time.
 fn push_im2col<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeometry) {
+    cols.reserve(g.rows() * bc * g.pixels());
+    if let Some(st) = Stretches::of(g) {
+        return st.push_im2col(cols, x, bc);
+    }
     let hw = g.height * g.width;
     let k2 = g.kernel_h * g.kernel_w;
-    cols.reserve(g.rows() * bc * g.pixels());
     let spans = RowSpan::per_tap(g);
     let out = (g.out_h(), g.out_w());
     for r in 0..g.rows() {
@@ -237,12 +220,25 @@ fn push_im2col<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeomet
     }
 }
 
-/// col2im of a `(K, bc·N)` matrix into `dx` (`(bc, C, H, W)`, pre-zeroed); parallel over
-/// image planes when `par`.
-pub(super) fn col2im<T: Float>(cols: &[T], bc: usize, g: &Im2ColGeometry, dx: &mut [T], par: bool) {
+/// col2im of a `(K, bc·N)` matrix added into `dx` (`(bc, C, H, W)`); parallel over image
+/// planes when `par`. Where the geometry allows ([`Stretches`]) the rows are added as whole
+/// stretches and their entries that read padding are zeroed on the way (the callers' column
+/// matrices are scratch).
+pub(super) fn col2im<T: Float>(
+    cols: &mut [T],
+    bc: usize,
+    g: &Im2ColGeometry,
+    dx: &mut [T],
+    par: bool,
+) {
     let (hw, n) = (g.height * g.width, g.pixels());
     if n == 0 || hw == 0 {
         return;
+    }
+    if !par {
+        if let Some(st) = Stretches::of(g) {
+            return st.col2im(cols, bc, dx);
+        }
     }
     let k2 = g.kernel_h * g.kernel_w;
     let spans = RowSpan::per_tap(g);
@@ -324,9 +320,9 @@ impl CustomOp1 for Col2Im {
         }
         let b = bn / n;
         let out = with_float!(self.name(), s.dtype(), T => {
-            let cols = contiguous::<T>(s, l, self.name())?;
+            let mut cols = contiguous::<T>(s, l, self.name())?.to_vec();
             let mut dx = vec![T::default(); b * g.image_len()];
-            col2im(cols, b, g, &mut dx, true);
+            col2im(&mut cols, b, g, &mut dx, true);
             T::to_cpu_storage_owned(dx)
         });
         Ok((out, Shape::from((b, g.channels, g.height, g.width))))
@@ -436,10 +432,12 @@ mod tests {
         // The op and the fused ops' stacked columns share one kernel;
         // both must match the per-element formula for every stride, padding and kernel.
         let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut stretched = [0usize; 2];
         for _ in 0..200 {
             let Some((g, b)) = random_geometry(&mut rng) else {
                 continue;
             };
+            stretched[usize::from(Stretches::of(&g).is_some())] += 1;
             let x: Vec<f64> = (0..b * g.image_len())
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect();
@@ -454,6 +452,8 @@ mod tests {
             assert_eq!(cols, want.as_slice(), "{g:?}");
             assert!(ones.iter().all(|v| *v == 1.0));
         }
+        // Both kernels, the stretches and the row-by-row one, were checked.
+        assert!(stretched.iter().all(|n| *n >= 10), "{stretched:?}");
     }
 
     #[test]
@@ -474,7 +474,7 @@ mod tests {
             formula_pairs(&g, b, |col, dst| want[dst] += cols[col]);
             for par in [false, true] {
                 let mut got = vec![0f32; want.len()];
-                col2im(&cols, b, &g, &mut got, par);
+                col2im(&mut cols.clone(), b, &g, &mut got, par);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&got), bits(&want), "{g:?}, par = {par}");
             }

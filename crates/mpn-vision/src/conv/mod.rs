@@ -73,6 +73,7 @@ mod chunk;
 mod film;
 mod gemm;
 mod im2col;
+mod stretch;
 mod sum;
 
 use mpn_nn::pool;

@@ -133,10 +133,10 @@ impl SumConvOp {
                 let dwt = weight_grad_part(want_w, kt, dm, || self.cols(xs, b0, bc))?;
                 if dx_c.iter().all(Option::is_some) {
                     // Every input wants its gradient: one matmul for all of them.
-                    let dc = matmul(Mat::rows(&wt, k_inputs, c_out, c_out), dm)?; // (K_1 + K_2, bc·N)
+                    let mut dc = matmul(Mat::rows(&wt, k_inputs, c_out, c_out), dm)?; // (K_1 + K_2, bc·N)
                     let mut row0 = 0;
                     for (g, dx) in self.geoms.iter().zip(dx_c.iter_mut()) {
-                        let rows = &dc[row0 * bn..(row0 + g.rows()) * bn];
+                        let rows = &mut dc[row0 * bn..(row0 + g.rows()) * bn];
                         if let Some(dx) = dx {
                             col2im(rows, bc, g, dx, false);
                         }
@@ -147,8 +147,8 @@ impl SumConvOp {
                     for (g, dx) in self.geoms.iter().zip(dx_c.iter_mut()) {
                         if let Some(dx) = dx {
                             let wt_i = Mat::rows(&wt[row0 * c_out..], g.rows(), c_out, c_out);
-                            let dc = matmul(wt_i, dm)?; // (K_i, bc·N)
-                            col2im(&dc, bc, g, dx, false);
+                            let mut dc = matmul(wt_i, dm)?; // (K_i, bc·N)
+                            col2im(&mut dc, bc, g, dx, false);
                         }
                         row0 += g.rows();
                     }
