@@ -67,14 +67,62 @@ impl<'a, T> Mat<'a, T> {
 }
 
 /// `dst = a · b`, `dst` row-major with row stride `dst_rs` (its other elements untouched).
-///
-/// One of the workspace's few `unsafe` places (docs/architecture.md lists them): `gemm`
-/// takes raw pointers and strides.
-#[allow(unsafe_code)]
 pub(super) fn matmul_into<T: Float>(
     a: Mat<'_, T>,
     b: Mat<'_, T>,
     dst: &mut [T],
+    dst_rs: usize,
+) -> Result<()> {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    // SAFETY: `dst` is a live slice of `dst.len()` elements.
+    #[allow(unsafe_code)]
+    unsafe {
+        product(a, b, dst.as_mut_ptr(), dst.len(), dst_rs)?
+    };
+    // The shapes are checked: an empty reduction gives a zero result.
+    if k == 0 && n > 0 {
+        for row in dst.chunks_mut(dst_rs.max(n)).take(m) {
+            row[..n].fill(T::zero());
+        }
+    }
+    Ok(())
+}
+
+/// `a · b` as a new row-major `(a.rows, b.cols)` vector, written once by the product (no
+/// zero-filling first).
+pub(super) fn matmul<T: Float>(a: Mat<'_, T>, b: Mat<'_, T>) -> Result<Vec<T>> {
+    let len = a.rows * b.cols;
+    if a.cols == 0 {
+        return Ok(vec![T::zero(); len]);
+    }
+    let mut dst = Vec::with_capacity(len);
+    // SAFETY: the capacity holds `len` elements; with a non-empty reduction `product`
+    // either fails (writing nothing, and the vector stays empty) or writes every element
+    // of the `rows × cols` result at row stride `cols`, all `len` of them, before `set_len`.
+    #[allow(unsafe_code)]
+    unsafe {
+        product(a, b, dst.as_mut_ptr(), len, b.cols)?;
+        dst.set_len(len);
+    }
+    Ok(dst)
+}
+
+/// `dst = a · b` for a `dst` of `dst_len` elements at row stride `dst_rs`, elements outside
+/// the `rows × cols` result untouched; a reduction of length 0 writes nothing.
+///
+/// One of the workspace's few `unsafe` places (docs/architecture.md lists them): `gemm`
+/// takes raw pointers and strides.
+///
+/// # Safety
+///
+/// `dst` must be valid for writes of `dst_len` elements (they need not be initialized:
+/// `gemm` never reads them).
+#[allow(unsafe_code)]
+unsafe fn product<T: Float>(
+    a: Mat<'_, T>,
+    b: Mat<'_, T>,
+    dst: *mut T,
+    dst_len: usize,
     dst_rs: usize,
 ) -> Result<()> {
     let (m, k, n) = (a.rows, a.cols, b.cols);
@@ -83,32 +131,26 @@ pub(super) fn matmul_into<T: Float>(
         || (m - 1)
             .checked_mul(dst_rs)
             .and_then(|last_row| last_row.checked_add(n))
-            .is_some_and(|end| end <= dst.len());
+            .is_some_and(|end| end <= dst_len);
     if b.rows != k || !a.in_bounds() || !b.in_bounds() || !dst_fits || (m > 1 && dst_rs < n) {
         candle_core::bail!(
-            "mpn-conv gemm: ({m}×{k}) · ({}×{n}) into {} elements at row stride {dst_rs}",
+            "mpn-conv gemm: ({m}×{k}) · ({}×{n}) into {dst_len} elements at row stride {dst_rs}",
             b.rows,
-            dst.len()
         )
     }
-    if m == 0 || n == 0 {
-        return Ok(());
-    }
-    if k == 0 {
-        for row in dst.chunks_mut(dst_rs.max(n)).take(m) {
-            row[..n].fill(T::zero());
-        }
+    if m == 0 || n == 0 || k == 0 {
         return Ok(());
     }
     // SAFETY: the checks above keep every element `gemm` reads inside `a.data` / `b.data`
-    // and every element it writes inside `dst` (rows at `dst_rs ≥ n`, so none overlap).
-    // `read_dst = false` with α = 0, β = 1: `dst = a·b`, the old contents never read.
+    // and every element it writes inside the caller's `dst_len` elements (rows at
+    // `dst_rs ≥ n`, so none overlap). `read_dst = false` with α = 0, β = 1: `dst = a·b`,
+    // the old contents never read.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.as_mut_ptr(),
+            dst,
             1,
             dst_rs as isize,
             false,
@@ -127,13 +169,6 @@ pub(super) fn matmul_into<T: Float>(
         );
     }
     Ok(())
-}
-
-/// `a · b` as a new row-major `(a.rows, b.cols)` vector.
-pub(super) fn matmul<T: Float>(a: Mat<'_, T>, b: Mat<'_, T>) -> Result<Vec<T>> {
-    let mut dst = vec![T::zero(); a.rows * b.cols];
-    matmul_into(a, b, &mut dst, b.cols)?;
-    Ok(dst)
 }
 
 #[cfg(test)]
@@ -196,5 +231,12 @@ mod tests {
             matmul(Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 3, 2, 2)).unwrap(),
             vec![3.0; 4]
         );
+        // An empty reduction is a zero result, written or allocated.
+        let empty: [f64; 0] = [];
+        let (a0, b0) = (Mat::rows(&empty, 2, 0, 0), Mat::rows(&empty, 0, 2, 2));
+        assert_eq!(matmul(a0, b0).unwrap(), vec![0.0; 4]);
+        let mut dst = [5.0; 4];
+        matmul_into(a0, b0, &mut dst, 2).unwrap();
+        assert_eq!(dst, [0.0; 4]);
     }
 }

@@ -37,7 +37,8 @@
 //! other's backward pass). Only the CPU device with f32 or f64 runs the custom ops; other
 //! devices and dtypes fall back to candle's `conv2d`.
 //!
-//! Files: `im2col` (geometry and the column kernels), `chunk` (batch chunks and the layout
+//! Files: `im2col` (geometry and the column kernels), `stretch` (their fast path for
+//! same convolutions: a row as one stretch of the plane), `chunk` (batch chunks and the layout
 //! changes between matmul results and images), `gemm` (the products), `sum`
 //! ([`conv2d_sum`] and its one-input forms), `block` ([`residual_block`],
 //! [`residual_block_film`], [`residual_block_film_stacked`]), `film` (FiLM inside the
