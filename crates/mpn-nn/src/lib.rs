@@ -10,13 +10,15 @@
 //! Two more pieces serve the encoders' speed: [`tanh`], candle's `tanh` with the same values
 //! and gradients but vectorised (both encoders' `tanh` activation), and [`pool`], the
 //! thread pool (candle's own) that the custom CPU ops of `mpn-vision` and [`tanh`] run on;
-//! [`Linear`], candle's linear layer with its bias added by one op ([`add_bias`]), whose
-//! backward pass is one row sum instead of candle's broadcast node; and
+//! [`Linear`], candle's linear layer as one op whose backward pass runs its two products on
+//! two threads and needs no transpose node (and [`add_bias`], a bias as one op); [`gemm`],
+//! the single-threaded products on strided slices these ops call; and
 //! [`softmax_last_dim`], candle's softmax values with the softmax's own backward pass.
 
 mod cpu;
 mod dropout;
 mod error;
+pub mod gemm;
 mod linear;
 pub mod pool;
 mod softmax;

@@ -1,5 +1,12 @@
-//! [`Linear`]: candle's linear layer whose bias is added by one custom op, and that op,
-//! [`add_bias`].
+//! [`Linear`]: candle's linear layer as one custom op, and [`add_bias`], the one-op bias.
+//!
+//! candle's `x.matmul(&w.t())` puts a transpose node in the graph: its backward pass adds the
+//! weight's gradient, computed transposed, into a zero-filled `(out, in)` gradient through
+//! candle's strided element-wise path, one element at a time; for the sentence map (`out =
+//! H·W`) that pass costs more than the products. [`Linear`]'s op computes `x · Wᵀ + b` and,
+//! backward, `dx = dy · W`, `dW = dyᵀ · x` (written in `W`'s layout) and `db`, the two
+//! products on two threads of [`crate::pool`] — the same values and gradients as candle's,
+//! bit for bit (unit tests against `candle_nn::Linear`).
 //!
 //! candle's `broadcast_add` of a `(N,)` bias to an `(R, N)` matrix puts a broadcast node in
 //! the graph: its backward pass zero-fills an `(R, N)` gradient, adds the output gradient
@@ -8,8 +15,14 @@
 //! bias its gradient as one row sum of the output gradient instead, in the order candle
 //! sums (row 0 first, from zero), so values and gradients are the same bit for bit.
 
-use candle_core::{CpuStorage, CustomOp2, DType, Layout, Module, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Module, Shape, Tensor};
 use candle_nn::VarBuilder;
+
+use crate::gemm::{matmul, Mat};
+
+/// Below this many multiply–adds a layer runs on the calling thread alone (handing pieces
+/// to the pool costs more than it saves).
+const PARALLEL_MACS: usize = 1 << 22;
 
 /// `y + b` on each row: `y` `(R, N)`, `b` `(N,)`, CPU f32 (see [`add_bias`]).
 struct AddBias;
@@ -49,20 +62,137 @@ impl CustomOp2 for AddBias {
         let dy = y.track_op().then(|| grad.clone());
         let db = if b.track_op() {
             let n = b.elem_count();
-            let sum = crate::cpu::with_f32(grad, "mpn-add-bias", |g| {
-                let mut sum = vec![0f32; n];
-                for row in g.chunks_exact(n.max(1)) {
-                    for (s, v) in sum.iter_mut().zip(row) {
-                        *s += *v;
-                    }
-                }
-                Ok(sum)
-            })?;
+            let sum = crate::cpu::with_f32(grad, "mpn-add-bias", |g| Ok(row_sum(g, n)))?;
             Some(Tensor::from_vec(sum, b.shape(), b.device())?)
         } else {
             None
         };
         Ok((dy, db))
+    }
+}
+
+/// The sum of the rows of the `(·, n)` matrix `g`, row 0 first from zero: the order of
+/// candle's reduction of a broadcast bias's gradient.
+fn row_sum(g: &[f32], n: usize) -> Vec<f32> {
+    let mut sum = vec![0f32; n];
+    for row in g.chunks_exact(n.max(1)) {
+        for (s, v) in sum.iter_mut().zip(row) {
+            *s += *v;
+        }
+    }
+    sum
+}
+
+/// `x · Wᵀ + b` on `(x, W, b)`: `x` `(R, I)`, `W` `(O, I)`, `b` `(O,)`, CPU f32 (see
+/// [`Linear`]).
+struct LinearOp;
+
+impl LinearOp {
+    const NAME: &'static str = "mpn-linear";
+
+    /// `(R, I, O)` of the operands, or an error naming the shapes.
+    fn dims(x: &Shape, w: &Shape, b: &Shape) -> candle_core::Result<(usize, usize, usize)> {
+        match (x.dims(), w.dims(), b.dims()) {
+            (&[r, i], &[o, i2], &[o2]) if i == i2 && o == o2 => Ok((r, i, o)),
+            _ => candle_core::bail!("{}: x {x:?}, weight {w:?}, bias {b:?}", Self::NAME),
+        }
+    }
+}
+
+impl CustomOp3 for LinearOp {
+    fn name(&self) -> &'static str {
+        Self::NAME
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (r, i, o) = Self::dims(l1.shape(), l2.shape(), l3.shape())?;
+        let x = crate::cpu::values(s1, l1, Self::NAME)?;
+        let w = crate::cpu::values(s2, l2, Self::NAME)?;
+        let b = crate::cpu::values(s3, l3, Self::NAME)?;
+        // candle's product `x · Wᵀ` (the same strides, so the same sums), in pieces of
+        // output columns: each thread packs only its rows of `W` for `gemm`.
+        let cols = if r * i * o < PARALLEL_MACS {
+            o
+        } else {
+            o.div_ceil(crate::pool::threads())
+        }
+        .max(1);
+        let starts: Vec<usize> = (0..o).step_by(cols).collect();
+        let parts = crate::pool::map(starts, |_, o0| {
+            let n = cols.min(o - o0);
+            let wt = Mat::rows(&w[o0 * i..(o0 + n) * i], n, i, i).t();
+            matmul(Mat::rows(x, r, i, i), wt)
+        })?;
+        // The pieces' rows side by side, plus the bias.
+        let mut y = Vec::with_capacity(r * o);
+        for row in 0..r {
+            for (k, part) in parts.iter().enumerate() {
+                let n = part.len() / r.max(1);
+                let bias = &b[k * cols..k * cols + n];
+                let vals = &part[row * n..(row + 1) * n];
+                y.extend(vals.iter().zip(bias).map(|(v, b)| *v + *b));
+            }
+        }
+        Ok((CpuStorage::F32(y), Shape::from((r, o))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        b: &Tensor,
+        _res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (r, i, o) = Self::dims(x.shape(), w.shape(), b.shape())?;
+        let (want_x, want_w, want_b) = (x.track_op(), w.track_op(), b.track_op());
+        let dev = x.device();
+        crate::cpu::with_f32(dy, Self::NAME, |g| {
+            crate::cpu::with_f32(x, Self::NAME, |xv| {
+                crate::cpu::with_f32(w, Self::NAME, |wv| {
+                    // Two independent products, one per thread: dx = dy · W (candle's
+                    // `dy · (Wᵀ)ᵀ`) and dW = dyᵀ · x (candle's `(xᵀ · dy)ᵀ`), the same sums.
+                    let tasks: Vec<bool> = vec![true, false];
+                    let parallel = r * i * o >= PARALLEL_MACS;
+                    let run = |is_dx: bool| -> candle_core::Result<Option<Vec<f32>>> {
+                        match (is_dx, want_x, want_w) {
+                            (true, true, _) => {
+                                Ok(Some(matmul(Mat::rows(g, r, o, o), Mat::rows(wv, o, i, i))?))
+                            }
+                            (false, _, true) => Ok(Some(matmul(
+                                Mat::rows(g, r, o, o).t(),
+                                Mat::rows(xv, r, i, i),
+                            )?)),
+                            _ => Ok(None),
+                        }
+                    };
+                    let mut parts = if parallel {
+                        crate::pool::map(tasks, |_, t| run(t))?
+                    } else {
+                        tasks
+                            .into_iter()
+                            .map(run)
+                            .collect::<candle_core::Result<_>>()?
+                    };
+                    let dw = parts.pop().flatten();
+                    let dx = parts.pop().flatten();
+                    let dx = dx.map(|v| Tensor::from_vec(v, (r, i), dev)).transpose()?;
+                    let dw = dw.map(|v| Tensor::from_vec(v, (o, i), dev)).transpose()?;
+                    let db = want_b
+                        .then(|| Tensor::from_vec(row_sum(g, o), o, dev))
+                        .transpose()?;
+                    Ok((dx, dw, db))
+                })
+            })
+        })
     }
 }
 
@@ -82,8 +212,8 @@ pub fn add_bias(y: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     }
 }
 
-/// candle's linear layer (`candle_nn::linear`: the same weight names, initialisation and
-/// values) whose bias is added by [`add_bias`] for 2-D inputs.
+/// candle's linear layer (`candle_nn::linear`: the same weight names, initialisation,
+/// values and gradients), as one op for 2-D f32 inputs on the CPU (see the module docs).
 #[derive(Debug, Clone)]
 pub struct Linear(candle_nn::Linear);
 
@@ -106,9 +236,16 @@ impl Linear {
 
 impl Module for Linear {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let w = self.0.weight();
         match (x.rank(), self.0.bias()) {
-            // candle's own product for 2-D inputs, `x · Wᵀ`, then the bias.
-            (2, Some(b)) => add_bias(&x.matmul(&self.0.weight().t()?)?, b),
+            (2, Some(b))
+                if x.device().is_cpu() && [x.dtype(), w.dtype(), b.dtype()] == [DType::F32; 3] =>
+            {
+                x.contiguous()?
+                    .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearOp)
+            }
+            // candle's own product for other 2-D inputs, `x · Wᵀ`, then the bias.
+            (2, Some(b)) => add_bias(&x.matmul(&w.t()?)?, b),
             _ => self.0.forward(x),
         }
     }
@@ -154,25 +291,47 @@ mod tests {
     #[test]
     fn linear_equals_candles_linear_bit_for_bit() -> candle_core::Result<()> {
         let dev = Device::Cpu;
+        // Small layers (one thread) and the network's large ones (the sentence map, the
+        // heads at the outlier-exposure batch): values and all three gradients.
+        for (r, i, o) in [
+            (8, 16, 40),
+            (1, 3, 1),
+            (32, 32, 9216),
+            (48, 256, 256),
+            (33, 256, 175),
+        ] {
+            let vm = candle_nn::VarMap::new();
+            let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+            let ours = Linear::new(i, o, vb.pp("l"))?;
+            let bias = vm.get(o, "l.bias", candle_nn::Init::Const(0.), DType::F32, &dev)?;
+            let theirs = candle_nn::Linear::new(ours.weight().clone(), Some(bias.clone()));
+            // The same weight names as candle's `linear`.
+            let names: Vec<String> = vm.data().lock().unwrap().keys().cloned().collect();
+            assert!(names.contains(&"l.weight".into()) && names.contains(&"l.bias".into()));
+            let x = Var::randn(0f32, 1., (r, i), &dev)?;
+            let (a, t) = (ours.forward(&x)?, theirs.forward(&x)?);
+            assert_eq!(bits(&a), bits(&t), "forward ({r}, {i} → {o})");
+            let m = Tensor::randn(0f32, 1., (r, o), &dev)?;
+            let ga = (&a * &m)?.sum_all()?.backward()?;
+            let gt = (&t * &m)?.sum_all()?.backward()?;
+            for (name, v) in [
+                ("x", x.as_tensor()),
+                ("weight", ours.weight()),
+                ("bias", &bias),
+            ] {
+                let (ga, gt) = (ga.get(v).unwrap(), gt.get(v).unwrap());
+                assert_eq!(bits(ga), bits(gt), "grad of {name} ({r}, {i} → {o})");
+            }
+            // 3-D inputs take candle's own forward.
+            let x3 = Tensor::randn(0f32, 1., (2, r, i), &dev)?;
+            assert_eq!(bits(&ours.forward(&x3)?), bits(&theirs.forward(&x3)?));
+        }
+        // A constant input gets no gradient, the weights still do.
         let vm = candle_nn::VarMap::new();
-        let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
-        let ours = Linear::new(16, 40, vb.pp("l"))?;
-        let theirs = candle_nn::Linear::new(
-            ours.weight().clone(),
-            Some(vm.get(40, "l.bias", candle_nn::Init::Const(0.), DType::F32, &dev)?),
-        );
-        // The same weight names as candle's `linear`.
-        let names: Vec<String> = vm.data().lock().unwrap().keys().cloned().collect();
-        assert!(names.contains(&"l.weight".to_string()) && names.contains(&"l.bias".to_string()));
-        let x = Var::randn(0f32, 1., (8, 16), &dev)?;
-        let (a, t) = (ours.forward(&x)?, theirs.forward(&x)?);
-        assert_eq!(bits(&a), bits(&t));
-        let ga = a.sum_all()?.backward()?;
-        let gt = t.sum_all()?.backward()?;
-        assert_eq!(bits(ga.get(&x).unwrap()), bits(gt.get(&x).unwrap()));
-        // 3-D inputs take candle's own forward.
-        let x3 = Tensor::randn(0f32, 1., (2, 8, 16), &dev)?;
-        assert_eq!(bits(&ours.forward(&x3)?), bits(&theirs.forward(&x3)?));
+        let l = Linear::new(4, 3, VarBuilder::from_varmap(&vm, DType::F32, &dev).pp("l"))?;
+        let x = Tensor::randn(0f32, 1., (2, 4), &dev)?;
+        let g = l.forward(&x)?.sum_all()?.backward()?;
+        assert!(g.get(&x).is_none() && g.get(l.weight()).is_some());
         Ok(())
     }
 }

@@ -10,10 +10,10 @@ use super::chunk::{
     chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
 };
 use super::film::{film_candle, film_grad, film_in_place, film_scale_in_place};
-use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
 use super::{contiguous, pool, runs_custom_ops, slices_of, transposed_vec, Float};
+use mpn_nn::gemm::{matmul, Mat};
 
 /// What a block's forward pass keeps for its backward pass: `h = relu(conv1(x) + b1)` and,
 /// under FiLM, the block's output before FiLM (the op's own output otherwise).

@@ -3,8 +3,8 @@
 
 use candle_core::Tensor;
 
-use super::gemm::{matmul, matmul_into, Mat};
 use super::Float;
+use mpn_nn::gemm::{matmul, matmul_into, Mat};
 
 /// Target size in bytes of one chunk's column matrix in the backward pass. Fixed, not read
 /// off the machine: a chunk's weight gradient is one product over its columns, so the chunk

@@ -39,7 +39,7 @@
 //!
 //! Files: `im2col` (geometry and the column kernels), `stretch` (their fast path for
 //! same convolutions: a row as one stretch of the plane), `chunk` (batch chunks and the layout
-//! changes between matmul results and images), `gemm` (the products), `sum`
+//! changes between matmul results and images; the products are `mpn_nn::gemm`'s), `sum`
 //! ([`conv2d_sum`] and its one-input forms), `block` ([`residual_block`],
 //! [`residual_block_film`], [`residual_block_film_stacked`]), `film` (FiLM inside the
 //! block op), `cat` ([`cat_channels`]); this one holds the plumbing they share (element
@@ -72,7 +72,6 @@ mod block;
 mod cat;
 mod chunk;
 mod film;
-mod gemm;
 mod im2col;
 mod stretch;
 mod sum;

@@ -7,9 +7,9 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithD
 use super::chunk::{
     chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
 };
-use super::gemm::{matmul, Mat};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
 use super::{contiguous, pool, runs_custom_ops, slices_of, transposed_vec, Float};
+use mpn_nn::gemm::{matmul, Mat};
 
 /// One input of [`conv2d_sum`]: the image `x` `(B, C_in, H, W)` convolved with the kernel `w`
 /// `(C_out, C_in, k_h, k_w)` at `stride` with zero `padding` (both axes; dilation 1, one group).

@@ -1,19 +1,18 @@
-//! Single-threaded matrix products on strided slices, for the ops' per-chunk matmuls.
+//! Single-threaded matrix products on strided slices, for the custom ops' matmuls (the
+//! convolutions' per-chunk products in `mpn-vision`, [`crate::Linear`]'s pieces).
 //!
-//! Each chunk of a batch already runs on a thread of its own (see `mpn_nn::pool`). candle's
-//! `matmul` would wrap every product in tensors, zero-fill a fresh result and split the
-//! product over the thread pool a second time; here the `gemm` crate (what candle's matmul
-//! calls) writes straight into the caller's buffer, one thread per product. For operands of
+//! Each piece of an op's work already runs on a thread of its own (see [`crate::pool`]).
+//! candle's `matmul` would wrap every product in tensors, zero-fill a fresh result and split
+//! the product over the thread pool a second time; here the `gemm` crate (what candle's
+//! matmul calls) writes straight into the caller's buffer, one thread per product. For operands of
 //! the same strides the sums come out bit for bit as from candle's matmul: `gemm` blocks the
 //! reduction axis by its length alone (at these sizes), whatever the threading.
 
-use candle_core::Result;
-
-use super::Float;
+use candle_core::{Result, WithDType};
 
 /// A read-only strided matrix: element `(i, j)` is `data[i·rs + j·cs]`.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Mat<'a, T> {
+pub struct Mat<'a, T> {
     data: &'a [T],
     rows: usize,
     cols: usize,
@@ -23,7 +22,7 @@ pub(super) struct Mat<'a, T> {
 
 impl<'a, T> Mat<'a, T> {
     /// The `rows × cols` row-major matrix at the start of `data` with row stride `rs`.
-    pub(super) fn rows(data: &'a [T], rows: usize, cols: usize, rs: usize) -> Self {
+    pub fn rows(data: &'a [T], rows: usize, cols: usize, rs: usize) -> Self {
         Self {
             data,
             rows,
@@ -34,17 +33,17 @@ impl<'a, T> Mat<'a, T> {
     }
 
     /// Rows.
-    pub(super) fn rows_n(&self) -> usize {
+    pub fn rows_n(&self) -> usize {
         self.rows
     }
 
     /// Columns.
-    pub(super) fn cols_n(&self) -> usize {
+    pub fn cols_n(&self) -> usize {
         self.cols
     }
 
     /// The transpose of this matrix (no copy).
-    pub(super) fn t(self) -> Self {
+    pub fn t(self) -> Self {
         Self {
             rows: self.cols,
             cols: self.rows,
@@ -67,7 +66,7 @@ impl<'a, T> Mat<'a, T> {
 }
 
 /// `dst = a · b`, `dst` row-major with row stride `dst_rs` (its other elements untouched).
-pub(super) fn matmul_into<T: Float>(
+pub fn matmul_into<T: WithDType>(
     a: Mat<'_, T>,
     b: Mat<'_, T>,
     dst: &mut [T],
@@ -90,7 +89,7 @@ pub(super) fn matmul_into<T: Float>(
 
 /// `a · b` as a new row-major `(a.rows, b.cols)` vector, written once by the product (no
 /// zero-filling first).
-pub(super) fn matmul<T: Float>(a: Mat<'_, T>, b: Mat<'_, T>) -> Result<Vec<T>> {
+pub fn matmul<T: WithDType>(a: Mat<'_, T>, b: Mat<'_, T>) -> Result<Vec<T>> {
     let len = a.rows * b.cols;
     if a.cols == 0 {
         return Ok(vec![T::zero(); len]);
@@ -118,7 +117,7 @@ pub(super) fn matmul<T: Float>(a: Mat<'_, T>, b: Mat<'_, T>) -> Result<Vec<T>> {
 /// `dst` must be valid for writes of `dst_len` elements (they need not be initialized:
 /// `gemm` never reads them).
 #[allow(unsafe_code)]
-unsafe fn product<T: Float>(
+unsafe fn product<T: WithDType>(
     a: Mat<'_, T>,
     b: Mat<'_, T>,
     dst: *mut T,
