@@ -164,8 +164,8 @@ impl NgramCnnConfig {
 #[derive(Debug, Clone)]
 struct NgramBank {
     n: usize,
-    /// `(n·l_w, filters)`, ready for the windows matmul.
-    weight_t: Tensor,
+    /// `(filters, n·l_w)`: the weight as the windows' linear layer.
+    weight: Tensor,
     bias: Tensor,
 }
 
@@ -221,7 +221,7 @@ impl NgramCnn {
             )?;
             banks.push(NgramBank {
                 n,
-                weight_t: w.reshape((cfg.filters, fan_in))?.t()?,
+                weight: w.reshape((cfg.filters, fan_in))?,
                 bias,
             });
         }
@@ -294,7 +294,7 @@ impl NgramCnn {
                 .reshape((b * l, d))?
                 .index_select(&rows, 0)?
                 .reshape((b * t, bank.n * d))?;
-            let y = mpn_nn::add_bias(&windows.matmul(&bank.weight_t)?, &bank.bias)?
+            let y = mpn_nn::linear(&windows, &bank.weight, &bank.bias)?
                 .relu()?
                 .reshape((b, t, self.cfg.filters))?;
             pooled.push(y.max(1)?); // max over time: (B, filters)

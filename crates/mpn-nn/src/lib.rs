@@ -26,6 +26,6 @@ mod tanh;
 
 pub use dropout::{DropoutRng, SeededDropout};
 pub use error::{Error, Result};
-pub use linear::{add_bias, Linear};
+pub use linear::{add_bias, linear, Linear};
 pub use softmax::softmax_last_dim;
 pub use tanh::tanh;

@@ -1,12 +1,14 @@
-//! [`Linear`]: candle's linear layer as one custom op, and [`add_bias`], the one-op bias.
+//! [`linear`] (`x · Wᵀ + b` as one custom op), [`Linear`] (candle's linear layer on it) and
+//! [`add_bias`], the one-op bias.
 //!
 //! candle's `x.matmul(&w.t())` puts a transpose node in the graph: its backward pass adds the
 //! weight's gradient, computed transposed, into a zero-filled `(out, in)` gradient through
 //! candle's strided element-wise path, one element at a time; for the sentence map (`out =
-//! H·W`) that pass costs more than the products. [`Linear`]'s op computes `x · Wᵀ + b` and,
-//! backward, `dx = dy · W`, `dW = dyᵀ · x` (written in `W`'s layout) and `db`, the two
-//! products on two threads of [`crate::pool`] — the same values and gradients as candle's,
-//! bit for bit (unit tests against `candle_nn::Linear`).
+//! H·W`) that pass costs more than the products. [`linear`]'s op computes `x · Wᵀ + b` and,
+//! backward, `dx = dy · W`, `dW = dyᵀ · x` (written in `W`'s layout) and `db`, its products in
+//! pieces on the threads of [`crate::pool`] for the large layers (the sentence map, the
+//! n-gram banks) — the same values and gradients as candle's, bit for bit (unit tests
+//! against `candle_nn::Linear` and candle's ops).
 //!
 //! candle's `broadcast_add` of a `(N,)` bias to an `(R, N)` matrix puts a broadcast node in
 //! the graph: its backward pass zero-fills an `(R, N)` gradient, adds the output gradient
@@ -84,8 +86,24 @@ fn row_sum(g: &[f32], n: usize) -> Vec<f32> {
 }
 
 /// `x · Wᵀ + b` on `(x, W, b)`: `x` `(R, I)`, `W` `(O, I)`, `b` `(O,)`, CPU f32 (see
-/// [`Linear`]).
+/// [`linear`]).
 struct LinearOp;
+
+/// Splits `0..n` into `parts` ranges of near-equal length (fewer when `n` is smaller, none
+/// for no parts).
+fn ranges(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
+    if parts == 0 {
+        return Vec::new();
+    }
+    let step = n.div_ceil(parts).max(1);
+    (0..n).step_by(step).map(|a| a..(a + step).min(n)).collect()
+}
+
+/// One piece of the backward pass: rows of `dx` or rows of `dW`.
+enum Piece {
+    Dx(std::ops::Range<usize>),
+    Dw(std::ops::Range<usize>),
+}
 
 impl LinearOp {
     const NAME: &'static str = "mpn-linear";
@@ -95,6 +113,15 @@ impl LinearOp {
         match (x.dims(), w.dims(), b.dims()) {
             (&[r, i], &[o, i2], &[o2]) if i == i2 && o == o2 => Ok((r, i, o)),
             _ => candle_core::bail!("{}: x {x:?}, weight {w:?}, bias {b:?}", Self::NAME),
+        }
+    }
+
+    /// Pieces per product: one unless the layer is large enough for the pool.
+    fn parts(r: usize, i: usize, o: usize) -> usize {
+        if r * i * o < PARALLEL_MACS {
+            1
+        } else {
+            crate::pool::threads()
         }
     }
 }
@@ -117,30 +144,35 @@ impl CustomOp3 for LinearOp {
         let x = crate::cpu::values(s1, l1, Self::NAME)?;
         let w = crate::cpu::values(s2, l2, Self::NAME)?;
         let b = crate::cpu::values(s3, l3, Self::NAME)?;
-        // candle's product `x · Wᵀ` (the same strides, so the same sums), in pieces of
-        // output columns: each thread packs only its rows of `W` for `gemm`.
-        let cols = if r * i * o < PARALLEL_MACS {
-            o
-        } else {
-            o.div_ceil(crate::pool::threads())
-        }
-        .max(1);
-        let starts: Vec<usize> = (0..o).step_by(cols).collect();
-        let parts = crate::pool::map(starts, |_, o0| {
-            let n = cols.min(o - o0);
-            let wt = Mat::rows(&w[o0 * i..(o0 + n) * i], n, i, i).t();
-            matmul(Mat::rows(x, r, i, i), wt)
-        })?;
-        // The pieces' rows side by side, plus the bias.
-        let mut y = Vec::with_capacity(r * o);
-        for row in 0..r {
-            for (k, part) in parts.iter().enumerate() {
-                let n = part.len() / r.max(1);
-                let bias = &b[k * cols..k * cols + n];
-                let vals = &part[row * n..(row + 1) * n];
-                y.extend(vals.iter().zip(bias).map(|(v, b)| *v + *b));
+        // candle's product `x · Wᵀ` (the same strides, so the same sums) in pieces along the
+        // longer side: rows of `x`, or output columns, so that each thread packs only its
+        // rows of `W` for `gemm`.
+        let parts = Self::parts(r, i, o);
+        let y = if r >= o {
+            let pieces = crate::pool::map(ranges(r, parts), |_, rows| {
+                let xp = Mat::rows(&x[rows.start * i..rows.end * i], rows.len(), i, i);
+                matmul(xp, Mat::rows(w, o, i, i).t())
+            })?;
+            let mut y: Vec<f32> = pieces.concat();
+            for row in y.chunks_exact_mut(o.max(1)) {
+                row.iter_mut().zip(b).for_each(|(v, b)| *v += *b);
             }
-        }
+            y
+        } else {
+            let pieces = crate::pool::map(ranges(o, parts), |_, cols| {
+                let wp = Mat::rows(&w[cols.start * i..cols.end * i], cols.len(), i, i);
+                Ok((cols.clone(), matmul(Mat::rows(x, r, i, i), wp.t())?))
+            })?;
+            // The pieces' rows side by side, plus the bias.
+            let mut y = Vec::with_capacity(r * o);
+            for row in 0..r {
+                for (cols, part) in &pieces {
+                    let vals = &part[row * cols.len()..(row + 1) * cols.len()];
+                    y.extend(vals.iter().zip(&b[cols.clone()]).map(|(v, b)| *v + *b));
+                }
+            }
+            y
+        };
         Ok((CpuStorage::F32(y), Shape::from((r, o))))
     }
 
@@ -153,46 +185,70 @@ impl CustomOp3 for LinearOp {
         dy: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (r, i, o) = Self::dims(x.shape(), w.shape(), b.shape())?;
-        let (want_x, want_w, want_b) = (x.track_op(), w.track_op(), b.track_op());
+        let (want_x, want_w) = (x.track_op(), w.track_op());
         let dev = x.device();
+        // dx = dy · W (candle's `dy · (Wᵀ)ᵀ`) in pieces of rows, dW = dyᵀ · x (candle's
+        // `(xᵀ · dy)ᵀ`, written in W's layout) in pieces of rows of W: the same sums.
+        let parts = Self::parts(r, i, o);
+        let (px, pw) = match (want_x, want_w) {
+            (true, true) => (parts.div_ceil(2), (parts / 2).max(1)),
+            (true, false) => (parts, 0),
+            (false, true) => (0, parts),
+            (false, false) => (0, 0),
+        };
+        let mut pieces: Vec<Piece> = ranges(r, px).into_iter().map(Piece::Dx).collect();
+        pieces.extend(ranges(o, pw).into_iter().map(Piece::Dw));
         crate::cpu::with_f32(dy, Self::NAME, |g| {
             crate::cpu::with_f32(x, Self::NAME, |xv| {
                 crate::cpu::with_f32(w, Self::NAME, |wv| {
-                    // Two independent products, one per thread: dx = dy · W (candle's
-                    // `dy · (Wᵀ)ᵀ`) and dW = dyᵀ · x (candle's `(xᵀ · dy)ᵀ`), the same sums.
-                    let tasks: Vec<bool> = vec![true, false];
-                    let parallel = r * i * o >= PARALLEL_MACS;
-                    let run = |is_dx: bool| -> candle_core::Result<Option<Vec<f32>>> {
-                        match (is_dx, want_x, want_w) {
-                            (true, true, _) => {
-                                Ok(Some(matmul(Mat::rows(g, r, o, o), Mat::rows(wv, o, i, i))?))
-                            }
-                            (false, _, true) => Ok(Some(matmul(
-                                Mat::rows(g, r, o, o).t(),
-                                Mat::rows(xv, r, i, i),
-                            )?)),
-                            _ => Ok(None),
+                    let done = crate::pool::map(pieces, |_, piece| match piece {
+                        Piece::Dx(rows) => {
+                            let gp = Mat::rows(&g[rows.start * o..rows.end * o], rows.len(), o, o);
+                            Ok((true, matmul(gp, Mat::rows(wv, o, i, i))?))
                         }
+                        Piece::Dw(rows) => {
+                            let gt = Mat::rows(&g[rows.start..], r, rows.len(), o).t();
+                            Ok((false, matmul(gt, Mat::rows(xv, r, i, i))?))
+                        }
+                    })?;
+                    let gather = |want: bool, is_dx: bool, shape: (usize, usize)| {
+                        want.then(|| {
+                            let v: Vec<f32> = done
+                                .iter()
+                                .filter(|(d, _)| *d == is_dx)
+                                .flat_map(|(_, v)| v.iter().copied())
+                                .collect();
+                            Tensor::from_vec(v, shape, dev)
+                        })
+                        .transpose()
                     };
-                    let mut parts = if parallel {
-                        crate::pool::map(tasks, |_, t| run(t))?
-                    } else {
-                        tasks
-                            .into_iter()
-                            .map(run)
-                            .collect::<candle_core::Result<_>>()?
-                    };
-                    let dw = parts.pop().flatten();
-                    let dx = parts.pop().flatten();
-                    let dx = dx.map(|v| Tensor::from_vec(v, (r, i), dev)).transpose()?;
-                    let dw = dw.map(|v| Tensor::from_vec(v, (o, i), dev)).transpose()?;
-                    let db = want_b
+                    let db = b
+                        .track_op()
                         .then(|| Tensor::from_vec(row_sum(g, o), o, dev))
                         .transpose()?;
-                    Ok((dx, dw, db))
+                    Ok((
+                        gather(want_x, true, (r, i))?,
+                        gather(want_w, false, (o, i))?,
+                        db,
+                    ))
                 })
             })
         })
+    }
+}
+
+/// `x · Wᵀ + b` for `x` `(R, I)`, `w` `(O, I)`, `b` `(O,)`: candle's `x.matmul(&w.t())`
+/// followed by a broadcast add of `b`, with the same values and gradients, as one op for
+/// f32 on the CPU (see the module docs); other dtypes and devices take candle's ops.
+pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    let fused = x.device().is_cpu()
+        && [x.dtype(), w.dtype(), b.dtype()] == [DType::F32; 3]
+        && x.rank() == 2;
+    if fused {
+        x.contiguous()?
+            .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearOp)
+    } else {
+        add_bias(&x.matmul(&w.t()?)?, b)
     }
 }
 
@@ -236,16 +292,8 @@ impl Linear {
 
 impl Module for Linear {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let w = self.0.weight();
         match (x.rank(), self.0.bias()) {
-            (2, Some(b))
-                if x.device().is_cpu() && [x.dtype(), w.dtype(), b.dtype()] == [DType::F32; 3] =>
-            {
-                x.contiguous()?
-                    .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearOp)
-            }
-            // candle's own product for other 2-D inputs, `x · Wᵀ`, then the bias.
-            (2, Some(b)) => add_bias(&x.matmul(&w.t()?)?, b),
+            (2, Some(b)) => linear(x, self.0.weight(), b),
             _ => self.0.forward(x),
         }
     }
@@ -325,6 +373,24 @@ mod tests {
             // 3-D inputs take candle's own forward.
             let x3 = Tensor::randn(0f32, 1., (2, r, i), &dev)?;
             assert_eq!(bits(&ours.forward(&x3)?), bits(&theirs.forward(&x3)?));
+        }
+        // A constant input (the n-gram banks' windows: many rows, a long reduction for
+        // dW, split over the threads by rows of W) gets no gradient; the weights get
+        // candle's.
+        for (r, i, o) in [(1024, 248, 32), (993, 62, 32)] {
+            let w = Var::randn(0f32, 0.1, (o, i), &dev)?;
+            let b = Var::randn(0f32, 0.1, o, &dev)?;
+            let x = Tensor::randn(0f32, 1., (r, i), &dev)?;
+            let (a, t) = (linear(&x, &w, &b)?, add_bias(&x.matmul(&w.t()?)?, &b)?);
+            assert_eq!(bits(&a), bits(&t), "forward ({r}, {i} → {o})");
+            let m = Tensor::randn(0f32, 1., (r, o), &dev)?;
+            let ga = (&a * &m)?.sum_all()?.backward()?;
+            let gt = (&t * &m)?.sum_all()?.backward()?;
+            assert!(ga.get(&x).is_none());
+            for (name, v) in [("weight", w.as_tensor()), ("bias", b.as_tensor())] {
+                let (ga, gt) = (ga.get(v).unwrap(), gt.get(v).unwrap());
+                assert_eq!(bits(ga), bits(gt), "grad of {name} ({r}, {i} → {o})");
+            }
         }
         // A constant input gets no gradient, the weights still do.
         let vm = candle_nn::VarMap::new();
