@@ -13,7 +13,8 @@
 //! [`Linear`], candle's linear layer as one op whose backward pass runs its two products on
 //! two threads and needs no transpose node (and [`add_bias`], a bias as one op); [`gemm`],
 //! the single-threaded products on strided slices these ops call; and
-//! [`softmax_last_dim`], candle's softmax values with the softmax's own backward pass.
+//! [`softmax_last_dim`], candle's softmax values with the softmax's own backward pass, and
+//! [`spatial_soft_argmax`], the image encoder's pooling, with its own backward pass too.
 
 mod cpu;
 mod dropout;
@@ -21,11 +22,13 @@ mod error;
 pub mod gemm;
 mod linear;
 pub mod pool;
+mod soft_argmax;
 mod softmax;
 mod tanh;
 
 pub use dropout::{DropoutRng, SeededDropout};
 pub use error::{Error, Result};
 pub use linear::{add_bias, linear, Linear};
+pub use soft_argmax::spatial_soft_argmax;
 pub use softmax::softmax_last_dim;
 pub use tanh::tanh;

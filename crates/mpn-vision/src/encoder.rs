@@ -449,41 +449,10 @@ impl ResidualEncoder {
         let feats = match c.pooling {
             Pooling::Flatten => x.flatten_from(1)?,
             Pooling::GlobalAvg => x.mean((2, 3))?,
-            Pooling::SpatialSoftmax => spatial_soft_argmax(&x)?,
+            Pooling::SpatialSoftmax => mpn_nn::spatial_soft_argmax(&x)?,
         };
         Ok(feats)
     }
-}
-
-/// `(B, C, h, w)` → `(B, 3·C)`: expected x, expected y under the per-channel spatial
-/// softmax, then the channel means.
-fn spatial_soft_argmax(x: &Tensor) -> Result<Tensor> {
-    let (b, c, h, w) = x.dims4()?;
-    let flat = x.reshape((b, c, h * w))?;
-    // candle's softmax values, with one backward op instead of its five nodes'.
-    let p = mpn_nn::softmax_last_dim(&flat)?;
-    let coord = |i: usize, n: usize| {
-        if n > 1 {
-            2.0 * i as f32 / (n - 1) as f32 - 1.0
-        } else {
-            0.0
-        }
-    };
-    let mut grid = Vec::with_capacity(h * w * 2);
-    for yi in 0..h {
-        for xi in 0..w {
-            grid.push(coord(xi, w));
-            grid.push(coord(yi, h));
-        }
-    }
-    let grid = Tensor::from_vec(grid, (h * w, 2), x.device())?.to_dtype(x.dtype())?;
-    // (B·C, h·w) @ (h·w, 2) → (B, C, 2) → (B, 2·C)
-    let xy = p
-        .reshape((b * c, h * w))?
-        .matmul(&grid)?
-        .reshape((b, 2 * c))?;
-    let mean = flat.mean(2)?;
-    Ok(Tensor::cat(&[xy, mean], 1)?)
 }
 
 impl ImageEncoder for ResidualEncoder {
@@ -532,30 +501,5 @@ mod tests {
         let s = serde_json::to_string(&c).unwrap();
         let back: ResidualEncoderConfig = serde_json::from_str(&s).unwrap();
         assert_eq!(c, back);
-    }
-}
-
-#[cfg(test)]
-mod soft_argmax_tests {
-    use super::*;
-    use candle_core::{Device, Var};
-
-    #[test]
-    fn soft_argmax_finds_a_peak_and_has_gradients() -> Result<()> {
-        let dev = Device::Cpu;
-        // One channel with a strong peak at (row 1, col 3) of a 4×4 map.
-        let mut v = vec![0f32; 16];
-        v[4 + 3] = 50.0;
-        let x = Var::from_vec(v, (1, 1, 4, 4), &dev)?;
-        let f = spatial_soft_argmax(x.as_tensor())?.to_vec2::<f32>()?;
-        assert!((f[0][0] - 1.0).abs() < 1e-3, "x = {}", f[0][0]);
-        assert!(
-            (f[0][1] - (2.0 / 3.0 - 1.0)).abs() < 1e-3,
-            "y = {}",
-            f[0][1]
-        );
-        let grads = spatial_soft_argmax(x.as_tensor())?.sum_all()?.backward()?;
-        assert!(grads.get(x.as_tensor()).is_some());
-        Ok(())
     }
 }
