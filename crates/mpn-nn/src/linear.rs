@@ -211,26 +211,22 @@ impl CustomOp3 for LinearOp {
                             Ok((false, matmul(gt, Mat::rows(xv, r, i, i))?))
                         }
                     })?;
-                    let gather = |want: bool, is_dx: bool, shape: (usize, usize)| {
-                        want.then(|| {
-                            let v: Vec<f32> = done
-                                .iter()
-                                .filter(|(d, _)| *d == is_dx)
-                                .flat_map(|(_, v)| v.iter().copied())
-                                .collect();
-                            Tensor::from_vec(v, shape, dev)
-                        })
-                        .transpose()
+                    // Each gradient's pieces in order: one piece is moved, not copied.
+                    let (dx, dw): (Vec<_>, Vec<_>) = done.into_iter().partition(|(d, _)| *d);
+                    let gather = |parts: Vec<(bool, Vec<f32>)>, shape: (usize, usize)| {
+                        let mut parts: Vec<Vec<f32>> = parts.into_iter().map(|(_, v)| v).collect();
+                        let v = match parts.len() {
+                            0 => return Ok(None),
+                            1 => parts.pop().unwrap_or_default(),
+                            _ => parts.concat(),
+                        };
+                        Tensor::from_vec(v, shape, dev).map(Some)
                     };
                     let db = b
                         .track_op()
                         .then(|| Tensor::from_vec(row_sum(g, o), o, dev))
                         .transpose()?;
-                    Ok((
-                        gather(want_x, true, (r, i))?,
-                        gather(want_w, false, (o, i))?,
-                        db,
-                    ))
+                    Ok((gather(dx, (r, i))?, gather(dw, (o, i))?, db))
                 })
             })
         })
