@@ -26,6 +26,7 @@ mod soft_argmax;
 mod softmax;
 mod tanh;
 
+pub use cpu::candle_row_sum;
 pub use dropout::{DropoutRng, SeededDropout};
 pub use error::{Error, Result};
 pub use linear::{add_bias, linear, Linear};

@@ -5,7 +5,10 @@
 //! graph, and their backward passes square the broadcast denominator, compare every input
 //! with the row maximum and zero-fill a gradient per node, all over the full tensor. The
 //! softmax's Jacobian needs none of that: `dx = p ⊙ (g − Σ g ⊙ p)` per row. Here the values
-//! are candle's (computed on the detached input) and one custom op carries that gradient.
+//! are candle's and one custom op carries that gradient. The values come from one pass per
+//! row on the pool's threads (candle's composition runs each node over the whole tensor on
+//! one thread) with candle's arithmetic: the row maximum, `exp(x − max)` by the same `exp`,
+//! the sum by candle's own row-sum kernel, then the quotients.
 
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Shape, Tensor, D};
 
@@ -78,12 +81,41 @@ impl CustomOp2 for SoftmaxGrad {
 /// bit for bit; on the CPU with f32 and a tracked `x`, its gradient by the softmax's
 /// Jacobian in one op (see the module docs). Other devices and dtypes take candle's.
 pub fn softmax_last_dim(x: &Tensor) -> candle_core::Result<Tensor> {
-    let fused = x.device().is_cpu() && x.dtype() == DType::F32 && x.track_op();
-    if !fused {
+    if !(x.device().is_cpu() && x.dtype() == DType::F32) || x.dims().last() == Some(&0) {
         return candle_nn::ops::softmax(x, D::Minus1);
     }
-    let p = candle_nn::ops::softmax(&x.detach(), D::Minus1)?.contiguous()?;
-    x.apply_op2(&p, SoftmaxGrad)
+    let n = x.dim(D::Minus1)?;
+    let p = crate::cpu::with_f32(x, "mpn-softmax", |v| softmax_rows(v, n))?;
+    let p = Tensor::from_vec(p, x.shape(), x.device())?;
+    if x.track_op() {
+        x.apply_op2(&p, SoftmaxGrad)
+    } else {
+        Ok(p)
+    }
+}
+
+/// candle's softmax of each row of `n` values of `x`, bit for bit (see the module docs), in
+/// pieces of rows on the [`pool`].
+fn softmax_rows(x: &[f32], n: usize) -> candle_core::Result<Vec<f32>> {
+    let mut p = pool::zeroed::<f32>(x.len());
+    let pieces: Vec<_> = p.chunks_mut(n * ROWS_PER_PIECE).collect();
+    pool::map(pieces, |i, piece| {
+        let rows = piece
+            .chunks_exact_mut(n)
+            .zip(x[i * n * ROWS_PER_PIECE..].chunks_exact(n));
+        for (p, x) in rows {
+            let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            for (p, x) in p.iter_mut().zip(x) {
+                *p = (*x - max).exp();
+            }
+            let sum = crate::cpu::candle_row_sum(p);
+            for p in p.iter_mut() {
+                *p /= sum;
+            }
+        }
+        Ok(())
+    })?;
+    Ok(p)
 }
 
 #[cfg(test)]

@@ -43,22 +43,10 @@ pub(super) fn film_grad<T: Float>(dy: &[T], y: &[T], c: usize, n: usize) -> Vec<
         for ((p, d), y) in prod.iter_mut().zip(d).zip(y) {
             *p = *d * *y;
         }
-        out[bi * 2 * c + co] = row_sum(&prod);
-        out[bi * 2 * c + c + co] = row_sum(d);
+        out[bi * 2 * c + co] = mpn_nn::candle_row_sum(&prod);
+        out[bi * 2 * c + c + co] = mpn_nn::candle_row_sum(d);
     }
     out
-}
-
-/// candle's own sum of a row (its CPU reduction kernel, vectorised where the CPU allows).
-fn row_sum<T: Float>(row: &[T]) -> T {
-    let mut s = T::default();
-    // SAFETY: the pointer and length are those of `row`, a live slice, and `s` is a valid
-    // place to write one element: the contract of `VecOps::vec_reduce_sum`.
-    #[allow(unsafe_code)]
-    unsafe {
-        T::vec_reduce_sum(row.as_ptr(), &mut s, row.len())
-    };
-    s
 }
 
 /// FiLM with candle's ops: `y` `(B, C, h, w)`, `film` `(B, 2C)` rows `[γ | β]`.
