@@ -41,20 +41,18 @@
 //! the encoder uses it, so `h` never enters candle's autograd graph and `x` gets one gradient). Values and gradients (input, weight, bias) are tested against
 //! candle's `conv2d` and an independent reference; `benches/conv.rs` compares the speeds.
 //!
-//! # Performance (2-core x86-64 VM, batch 32, channels 16/32/64, flatten pooling, no FiLM)
+//! # Performance
 //!
-//! Measured with `examples/vision_encoder_step.rs` (best of 12, quiet machine; 1024² f32
-//! matmul ≈ 195 GFLOP/s): forward + backward of the encoder ≈ 34 ms at 64×64 (≈ 59 GFLOP/s)
-//! and ≈ 72 ms at 96×96 (≈ 62 GFLOP/s), about 30 % of the matmul rate; candle's own `conv2d`
-//! takes 3–9× longer per layer (see `examples/vision_conv_compare.rs`, `benches/conv.rs`).
-//! About half of the time is gemm; the rest is im2col/col2im, allocation and candle's
-//! autograd bookkeeping. Two process-level settings matter for binaries:
+//! docs/performance.md has the measured figures (`examples/vision_encoder_step.rs` and
+//! `examples/vision_conv_compare.rs` time the encoder and the layers, `benches/conv.rs`
+//! compares the speeds with candle's `conv2d`). Two process-level settings matter for
+//! binaries:
 //!
 //! * `RAYON_NUM_THREADS` (e.g. the core count): without it candle 0.11 re-reads
 //!   `/proc/cpuinfo` on every matmul (≈ 20 µs per call, hundreds of calls per step).
-//! * glibc's allocator returns large freed blocks to the kernel and faults them back in;
-//!   `MALLOC_MMAP_THRESHOLD_=4294967296 MALLOC_TRIM_THRESHOLD_=4294967296` (or another global
-//!   allocator) cut the 96×96 step from ≈ 120–130 ms to ≈ 72 ms.
+//! * glibc's allocator returns large freed blocks to the kernel and faults them back in
+//!   every step; `MALLOC_MMAP_THRESHOLD_=4294967296 MALLOC_TRIM_THRESHOLD_=4294967296`, or
+//!   another global allocator (xtask's is mimalloc with purging off), avoids that.
 
 pub mod conv;
 mod encoder;
