@@ -1,7 +1,7 @@
 //! Reading the f32 values of a CPU storage or tensor in place, for the custom ops (a
 //! `to_vec1` would copy the whole tensor first), and candle's own row sum.
 
-use candle_core::{CpuStorage, Layout, Storage, Tensor, WithDType};
+use candle_core::{CpuStorage, Layout, Shape, Storage, Tensor, WithDType};
 
 /// The sum of `row` as candle sums a tensor's contiguous last dimension (its CPU reduction
 /// kernel, `VecOps::vec_reduce_sum`, vectorised where the CPU allows): the custom ops that
@@ -45,4 +45,25 @@ pub(crate) fn with_f32<R>(
         candle_core::bail!("{op}: expects a contiguous CPU tensor")
     };
     f(values(cs, layout, op)?)
+}
+
+/// A copy of the contiguous f32 values of a CPU storage, with its shape: the forward pass of
+/// the ops that are the identity on a precomputed input and carry a gradient of their own.
+pub(crate) fn copied(
+    s: &CpuStorage,
+    l: &Layout,
+    op: &str,
+) -> candle_core::Result<(CpuStorage, Shape)> {
+    Ok((
+        CpuStorage::F32(values(s, l, op)?.to_vec()),
+        l.shape().clone(),
+    ))
+}
+
+/// The bits of a tensor's f32 values, for the tests' bit-for-bit comparisons.
+#[cfg(test)]
+pub(crate) fn bits(t: &Tensor) -> Vec<u32> {
+    let v = t.flatten_all().and_then(|t| t.to_vec1::<f32>());
+    v.map(|v| v.iter().map(|x| x.to_bits()).collect())
+        .unwrap_or_default()
 }

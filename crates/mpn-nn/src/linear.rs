@@ -300,10 +300,7 @@ mod tests {
     use super::*;
     use candle_core::{Device, Var};
 
-    fn bits(t: &Tensor) -> Vec<u32> {
-        let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        v.iter().map(|x| x.to_bits()).collect()
-    }
+    use crate::cpu::bits;
 
     #[test]
     fn add_bias_equals_candles_broadcast_add_bit_for_bit() -> candle_core::Result<()> {

@@ -86,8 +86,7 @@ impl CustomOp3 for SoftArgmaxGrad {
         _s3: &CpuStorage,
         _l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let f = crate::cpu::values(s2, l2, self.name())?;
-        Ok((CpuStorage::F32(f.to_vec()), l2.shape().clone()))
+        crate::cpu::copied(s2, l2, self.name())
     }
 
     fn bwd(
@@ -145,10 +144,7 @@ mod tests {
     use super::*;
     use candle_core::{Device, Var};
 
-    fn bits(t: &Tensor) -> Vec<u32> {
-        let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        v.iter().map(|x| x.to_bits()).collect()
-    }
+    use crate::cpu::bits;
 
     #[test]
     fn values_are_the_compositions_and_the_gradient_agrees_with_candles() -> candle_core::Result<()>

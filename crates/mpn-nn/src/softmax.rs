@@ -33,8 +33,7 @@ impl CustomOp2 for SoftmaxGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let p = crate::cpu::values(s2, l2, self.name())?;
-        Ok((CpuStorage::F32(p.to_vec()), l2.shape().clone()))
+        crate::cpu::copied(s2, l2, self.name())
     }
 
     fn bwd(
@@ -121,6 +120,7 @@ fn softmax_rows(x: &[f32], n: usize) -> candle_core::Result<Vec<f32>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cpu::bits;
     use candle_core::{Device, Var};
 
     #[test]
@@ -131,14 +131,7 @@ mod tests {
             let x = Var::randn(0f32, scale, (rows, n), &dev)?;
             let ours = softmax_last_dim(&x)?;
             let theirs = candle_nn::ops::softmax(&x, D::Minus1)?;
-            let bits = |t: &Tensor| -> candle_core::Result<Vec<u32>> {
-                Ok(t.flatten_all()?
-                    .to_vec1::<f32>()?
-                    .iter()
-                    .map(|v| v.to_bits())
-                    .collect())
-            };
-            assert_eq!(bits(&ours)?, bits(&theirs)?, "values ({rows}, {n})");
+            assert_eq!(bits(&ours), bits(&theirs), "values ({rows}, {n})");
             let w = Tensor::randn(0f32, 1., (rows, n), &dev)?;
             let ga = (&ours * &w)?.sum_all()?.backward()?;
             let gb = (&theirs * &w)?.sum_all()?.backward()?;
