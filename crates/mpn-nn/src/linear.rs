@@ -385,6 +385,17 @@ mod tests {
                 assert_eq!(bits(ga), bits(gt), "grad of {name} ({r}, {i} → {o})");
             }
         }
+        // Mismatched shapes are errors naming the op and the shapes; an empty batch is an
+        // empty result.
+        let (x, w, b) = (
+            Tensor::zeros((2, 4), DType::F32, &dev)?,
+            Tensor::zeros((3, 5), DType::F32, &dev)?,
+            Tensor::zeros(3, DType::F32, &dev)?,
+        );
+        let e = linear(&x, &w, &b).unwrap_err().to_string();
+        assert!(e.contains("mpn-linear") && e.contains("[3, 5]"), "{e}");
+        let empty = linear(&Tensor::zeros((0, 5), DType::F32, &dev)?, &w, &b)?;
+        assert_eq!(empty.dims(), [0, 3]);
         // A constant input gets no gradient, the weights still do.
         let vm = candle_nn::VarMap::new();
         let l = Linear::new(4, 3, VarBuilder::from_varmap(&vm, DType::F32, &dev).pp("l"))?;
