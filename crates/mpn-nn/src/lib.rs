@@ -11,7 +11,7 @@
 //! and gradients but vectorised (both encoders' `tanh` activation), and [`pool`], the
 //! thread pool (candle's own) that the custom CPU ops of `mpn-vision` and [`tanh`] run on;
 //! [`Linear`], candle's linear layer as one op whose backward pass runs its two products on
-//! two threads and needs no transpose node (and [`add_bias`], a bias as one op); [`gemm`],
+//! two threads and needs no transpose node ([`linear`] on bare tensors); [`gemm`],
 //! the single-threaded products on strided slices these ops call; and
 //! [`softmax_last_dim`], candle's softmax values with the softmax's own backward pass, and
 //! [`spatial_soft_argmax`], the image encoder's pooling, with its own backward pass too.
@@ -29,7 +29,7 @@ mod tanh;
 pub use cpu::candle_row_sum;
 pub use dropout::{DropoutRng, SeededDropout};
 pub use error::{Error, Result};
-pub use linear::{add_bias, linear, Linear};
+pub use linear::{linear, Linear};
 pub use soft_argmax::spatial_soft_argmax;
 pub use softmax::softmax_last_dim;
 pub use tanh::tanh;

@@ -1,5 +1,4 @@
-//! [`linear`] (`x · Wᵀ + b` as one custom op), [`Linear`] (candle's linear layer on it) and
-//! [`add_bias`], the one-op bias.
+//! [`linear`] (`x · Wᵀ + b` as one custom op) and [`Linear`] (candle's linear layer on it).
 //!
 //! candle's `x.matmul(&w.t())` puts a transpose node in the graph: its backward pass adds the
 //! weight's gradient, computed transposed, into a zero-filled `(out, in)` gradient through
@@ -10,14 +9,12 @@
 //! n-gram banks) — the same values and gradients as candle's, bit for bit (unit tests
 //! against `candle_nn::Linear` and candle's ops).
 //!
-//! candle's `broadcast_add` of a `(N,)` bias to an `(R, N)` matrix puts a broadcast node in
-//! the graph: its backward pass zero-fills an `(R, N)` gradient, adds the output gradient
-//! into it, then sums its rows through candle's general strided reduction. For the sentence
-//! map (`N = H·W`) that is three passes over a large matrix per step. [`add_bias`] gives the
-//! bias its gradient as one row sum of the output gradient instead, in the order candle
-//! sums (row 0 first, from zero), so values and gradients are the same bit for bit.
+//! candle's `broadcast_add` of the bias would add a broadcast node, whose backward pass
+//! zero-fills an `(R, N)` gradient, adds the output gradient into it and sums its rows
+//! through candle's general strided reduction; the op sums the rows once, in the order
+//! candle sums (row 0 first, from zero).
 
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Module, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, DType, Layout, Module, Shape, Tensor};
 use candle_nn::VarBuilder;
 
 use crate::gemm::{matmul, Mat};
@@ -25,53 +22,6 @@ use crate::gemm::{matmul, Mat};
 /// Below this many multiply–adds a layer runs on the calling thread alone (handing pieces
 /// to the pool costs more than it saves).
 const PARALLEL_MACS: usize = 1 << 22;
-
-/// `y + b` on each row: `y` `(R, N)`, `b` `(N,)`, CPU f32 (see [`add_bias`]).
-struct AddBias;
-
-impl CustomOp2 for AddBias {
-    fn name(&self) -> &'static str {
-        "mpn-add-bias"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let y = crate::cpu::values(s1, l1, self.name())?;
-        let b = crate::cpu::values(s2, l2, self.name())?;
-        let n = b.len();
-        if n == 0 || y.len() % n != 0 {
-            candle_core::bail!("mpn-add-bias: {:?} + bias {:?}", l1.shape(), l2.shape())
-        }
-        let mut out = Vec::with_capacity(y.len());
-        for row in y.chunks_exact(n) {
-            out.extend(row.iter().zip(b).map(|(v, b)| *v + *b));
-        }
-        Ok((CpuStorage::F32(out), l1.shape().clone()))
-    }
-
-    fn bwd(
-        &self,
-        y: &Tensor,
-        b: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let dy = y.track_op().then(|| grad.clone());
-        let db = if b.track_op() {
-            let n = b.elem_count();
-            let sum = crate::cpu::with_f32(grad, "mpn-add-bias", |g| Ok(row_sum(g, n)))?;
-            Some(Tensor::from_vec(sum, b.shape(), b.device())?)
-        } else {
-            None
-        };
-        Ok((dy, db))
-    }
-}
 
 /// The sum of the rows of the `(·, n)` matrix `g`, row 0 first from zero: the order of
 /// candle's reduction of a broadcast bias's gradient.
@@ -197,24 +147,25 @@ impl CustomOp3 for LinearOp {
             (false, false) => (0, 0),
         };
         let mut pieces: Vec<Piece> = ranges(r, px).into_iter().map(Piece::Dx).collect();
+        let n_dx = pieces.len();
         pieces.extend(ranges(o, pw).into_iter().map(Piece::Dw));
         crate::cpu::with_f32(dy, Self::NAME, |g| {
             crate::cpu::with_f32(x, Self::NAME, |xv| {
                 crate::cpu::with_f32(w, Self::NAME, |wv| {
-                    let done = crate::pool::map(pieces, |_, piece| match piece {
+                    let mut dx = crate::pool::map(pieces, |_, piece| match piece {
                         Piece::Dx(rows) => {
                             let gp = Mat::rows(&g[rows.start * o..rows.end * o], rows.len(), o, o);
-                            Ok((true, matmul(gp, Mat::rows(wv, o, i, i))?))
+                            matmul(gp, Mat::rows(wv, o, i, i))
                         }
                         Piece::Dw(rows) => {
                             let gt = Mat::rows(&g[rows.start..], r, rows.len(), o).t();
-                            Ok((false, matmul(gt, Mat::rows(xv, r, i, i))?))
+                            matmul(gt, Mat::rows(xv, r, i, i))
                         }
                     })?;
-                    // Each gradient's pieces in order: one piece is moved, not copied.
-                    let (dx, dw): (Vec<_>, Vec<_>) = done.into_iter().partition(|(d, _)| *d);
-                    let gather = |parts: Vec<(bool, Vec<f32>)>, shape: (usize, usize)| {
-                        let mut parts: Vec<Vec<f32>> = parts.into_iter().map(|(_, v)| v).collect();
+                    // The pieces come back in order, dx's first; one piece is moved, not
+                    // copied.
+                    let dw = dx.split_off(n_dx);
+                    let gather = |mut parts: Vec<Vec<f32>>, shape: (usize, usize)| {
                         let v = match parts.len() {
                             0 => return Ok(None),
                             1 => parts.pop().unwrap_or_default(),
@@ -244,23 +195,7 @@ pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor>
         x.contiguous()?
             .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearOp)
     } else {
-        add_bias(&x.matmul(&w.t()?)?, b)
-    }
-}
-
-/// `y + b` broadcast over the rows of `y` `(R, N)` with `b` `(N,)`: candle's
-/// `y.broadcast_add(b)`, the same values and gradients, with one op in the graph (see the
-/// module docs) for CPU f32; other shapes, dtypes and devices take candle's.
-pub fn add_bias(y: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
-    let fused = y.device().is_cpu()
-        && y.dtype() == DType::F32
-        && b.dtype() == DType::F32
-        && y.rank() == 2
-        && b.dims() == [y.dim(1)?];
-    if fused {
-        y.contiguous()?.apply_op2(&b.contiguous()?, AddBias)
-    } else {
-        y.broadcast_add(b)
+        x.matmul(&w.t()?)?.broadcast_add(b)
     }
 }
 
@@ -301,33 +236,6 @@ mod tests {
     use candle_core::{Device, Var};
 
     use crate::cpu::bits;
-
-    #[test]
-    fn add_bias_equals_candles_broadcast_add_bit_for_bit() -> candle_core::Result<()> {
-        let dev = Device::Cpu;
-        for (r, n) in [(1, 1), (3, 7), (32, 9216), (5, 1)] {
-            let y = Var::randn(0f32, 3., (r, n), &dev)?;
-            let b = Var::randn(0f32, 3., n, &dev)?;
-            let ours = add_bias(&y, &b)?;
-            let theirs = y.broadcast_add(&b)?;
-            assert_eq!(bits(&ours), bits(&theirs), "forward ({r}, {n})");
-            let w = Tensor::randn(0f32, 1., (r, n), &dev)?;
-            let ga = (&ours * &w)?.sum_all()?.backward()?;
-            let gb = (&theirs * &w)?.sum_all()?.backward()?;
-            for (name, v) in [("y", &y), ("b", &b)] {
-                let (a, t) = (ga.get(v).unwrap(), gb.get(v).unwrap());
-                assert_eq!(bits(a), bits(t), "grad of {name} ({r}, {n})");
-            }
-        }
-        // Constant inputs get no gradient; a mismatched bias takes candle's path (its error).
-        let y = Var::randn(0f32, 1., (2, 3), &dev)?;
-        let g = add_bias(&y, &Tensor::ones(3, DType::F32, &dev)?)?
-            .sum_all()?
-            .backward()?;
-        assert!(g.get(&y).is_some());
-        assert!(add_bias(&y, &Tensor::ones(4, DType::F32, &dev)?).is_err());
-        Ok(())
-    }
 
     #[test]
     fn linear_equals_candles_linear_bit_for_bit() -> candle_core::Result<()> {
@@ -374,7 +282,8 @@ mod tests {
             let w = Var::randn(0f32, 0.1, (o, i), &dev)?;
             let b = Var::randn(0f32, 0.1, o, &dev)?;
             let x = Tensor::randn(0f32, 1., (r, i), &dev)?;
-            let (a, t) = (linear(&x, &w, &b)?, add_bias(&x.matmul(&w.t()?)?, &b)?);
+            let theirs = x.matmul(&w.t()?)?.broadcast_add(&b)?;
+            let (a, t) = (linear(&x, &w, &b)?, theirs);
             assert_eq!(bits(&a), bits(&t), "forward ({r}, {i} → {o})");
             let m = Tensor::randn(0f32, 1., (r, o), &dev)?;
             let ga = (&a * &m)?.sum_all()?.backward()?;

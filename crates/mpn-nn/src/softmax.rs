@@ -47,30 +47,31 @@ impl CustomOp2 for SoftmaxGrad {
             return Ok((None, None));
         }
         let n = p.dim(D::Minus1)?.max(1);
-        let pv = p.detach().contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let mut d = grad
             .detach()
             .contiguous()?
             .flatten_all()?
             .to_vec1::<f32>()?;
-        if pv.len() != d.len() {
-            candle_core::bail!(
-                "mpn-softmax: gradient of {} values for {}",
-                d.len(),
-                pv.len()
-            )
-        }
-        let pieces: Vec<_> = d.chunks_mut(n * ROWS_PER_PIECE).collect();
-        pool::map(pieces, |i, piece| {
-            let p0 = i * n * ROWS_PER_PIECE;
-            let rows = piece.chunks_exact_mut(n).zip(pv[p0..].chunks_exact(n));
-            for (g, p) in rows {
-                let dot: f32 = g.iter().zip(p).map(|(g, p)| *g * *p).sum();
-                for (g, p) in g.iter_mut().zip(p) {
-                    *g = *p * (*g - dot);
-                }
+        crate::cpu::with_f32(p, self.name(), |pv| {
+            if pv.len() != d.len() {
+                candle_core::bail!(
+                    "mpn-softmax: gradient of {} values for {}",
+                    d.len(),
+                    pv.len()
+                )
             }
-            Ok(())
+            let pieces: Vec<_> = d.chunks_mut(n * ROWS_PER_PIECE).collect();
+            pool::map(pieces, |i, piece| {
+                let p0 = i * n * ROWS_PER_PIECE;
+                let rows = piece.chunks_exact_mut(n).zip(pv[p0..].chunks_exact(n));
+                for (g, p) in rows {
+                    let dot: f32 = g.iter().zip(p).map(|(g, p)| *g * *p).sum();
+                    for (g, p) in g.iter_mut().zip(p) {
+                        *g = *p * (*g - dot);
+                    }
+                }
+                Ok(())
+            })
         })?;
         Ok((Some(Tensor::from_vec(d, x.shape(), x.device())?), None))
     }
