@@ -294,10 +294,12 @@ impl NgramCnn {
                 .reshape((b * l, d))?
                 .index_select(&rows, 0)?
                 .reshape((b * t, bank.n * d))?;
-            let y = mpn_nn::linear(&windows, &bank.weight, &bank.bias)?
-                .relu()?
-                .reshape((b, t, self.cfg.filters))?;
-            pooled.push(y.max(1)?); // max over time: (B, filters)
+            let y = mpn_nn::linear(&windows, &bank.weight, &bank.bias)?.reshape((
+                b,
+                t,
+                self.cfg.filters,
+            ))?;
+            pooled.push(mpn_nn::relu_max(&y)?); // ReLU, max over time: (B, filters)
         }
         Ok(Tensor::cat(&pooled, 1)?)
     }

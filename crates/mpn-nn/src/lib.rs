@@ -14,7 +14,8 @@
 //! two threads and needs no transpose node ([`linear`] on bare tensors); [`gemm`],
 //! the single-threaded products on strided slices these ops call; and
 //! [`softmax_last_dim`], candle's softmax values with the softmax's own backward pass, and
-//! [`spatial_soft_argmax`], the image encoder's pooling, with its own backward pass too.
+//! [`spatial_soft_argmax`], the image encoder's pooling, with its own backward pass too, as
+//! [`relu_max`] is for the sentence encoder's n-gram banks.
 
 mod cpu;
 mod dropout;
@@ -22,6 +23,7 @@ mod error;
 pub mod gemm;
 mod linear;
 pub mod pool;
+mod relu_max;
 mod soft_argmax;
 mod softmax;
 mod tanh;
@@ -30,6 +32,7 @@ pub use cpu::candle_row_sum;
 pub use dropout::{DropoutRng, SeededDropout};
 pub use error::{Error, Result};
 pub use linear::{linear, Linear};
+pub use relu_max::relu_max;
 pub use soft_argmax::spatial_soft_argmax;
 pub use softmax::softmax_last_dim;
 pub use tanh::tanh;
