@@ -1,9 +1,6 @@
 //! The sentence-conditioned residual image encoder.
 
-use crate::conv::{
-    conv2d_fused, residual_block_film, residual_block_film_stacked, BlockWeights, ConvInput,
-    ConvOptions,
-};
+use crate::conv::{conv2d_fused, residual_trunk, BlockWeights, ConvInput, ConvOptions, TrunkBlock};
 use crate::{Error, Result};
 use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
@@ -338,22 +335,17 @@ impl ResidualBlock {
         })
     }
 
-    /// `x`: `(B, C_in, h, w)` → `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`, then FiLM by the `(B, 2C_out)`
-    /// rows `[γ | β]` of `film` if given, as one fused op; with `front`, the block's input
-    /// is the channel stack `[front ⧺ x]`.
-    fn forward(&self, front: Option<&Tensor>, x: &Tensor, film: Option<&Tensor>) -> Result<Tensor> {
-        let wt = BlockWeights {
+    /// The block's weights, for [`residual_trunk`]: `x` `(B, C_in, h, w)` →
+    /// `(B, C_out, ⌈h/2⌉, ⌈w/2⌉)`.
+    fn weights(&self) -> BlockWeights<'_> {
+        BlockWeights {
             w1: self.conv1.weight(),
             b1: self.conv1.bias(),
             w2: self.conv2.weight(),
             b2: self.conv2.bias(),
             ws: self.shortcut.weight(),
             bs: self.shortcut.bias(),
-        };
-        Ok(match front {
-            Some(f) => residual_block_film_stacked(f, x, wt, film)?,
-            None => residual_block_film(x, wt, film)?,
-        })
+        }
     }
 }
 
@@ -430,7 +422,7 @@ impl ResidualEncoder {
         }
         // Sentence → one H×W map, stacked as the last input channel (inside the first
         // block's op, which reads the image as a constant front).
-        let (mut front, mut x) = match &self.sentence_map {
+        let (front, x) = match &self.sentence_map {
             Some(m) => {
                 let map = c
                     .sentence_activation
@@ -440,11 +432,17 @@ impl ResidualEncoder {
             }
             None => (None, image.clone()),
         };
-        for (i, block) in self.blocks.iter().enumerate() {
-            // FiLM rows [γ | β] (B, 2C), applied inside the block's op.
-            let film = self.film.get(i).map(|f| f.forward(sentence)).transpose()?;
-            x = block.forward(front.take(), &x, film.as_ref())?;
-        }
+        // FiLM rows [γ | β] (B, 2C) per block, applied inside the blocks' op.
+        let films = (self.film.iter())
+            .map(|f| f.forward(sentence))
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        let blocks: Vec<TrunkBlock<'_>> = (self.blocks.iter().enumerate())
+            .map(|(i, block)| TrunkBlock {
+                weights: block.weights(),
+                film: films.get(i),
+            })
+            .collect();
+        let x = residual_trunk(front, &x, &blocks)?;
         // x: (B, C_last, h', w')
         let feats = match c.pooling {
             Pooling::Flatten => x.flatten_from(1)?,

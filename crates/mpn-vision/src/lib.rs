@@ -37,8 +37,10 @@
 //! [`conv`] implements the convolution as im2col + one matmul in candle custom ops, chunked
 //! over the batch so the column matrix stays in cache, with bias and ReLU fused
 //! ([`conv::conv2d_fused`]), a second convolution and a residual sum fused into the same matmul
-//! ([`conv::conv2d_sum`]), and a whole residual block as one op ([`conv::residual_block`]:
-//! the encoder uses it, so `h` never enters candle's autograd graph and `x` gets one gradient). Values and gradients (input, weight, bias) are tested against
+//! ([`conv::conv2d_sum`]), a whole residual block as one op ([`conv::residual_block`]: `h`
+//! never enters candle's autograd graph and `x` gets one gradient), and several blocks in a
+//! row as one op ([`conv::residual_trunk`], what the encoder runs: no block's output enters
+//! the graph either). Values and gradients (input, weight, bias) are tested against
 //! candle's `conv2d` and an independent reference; `benches/conv.rs` compares the speeds.
 //!
 //! # Performance

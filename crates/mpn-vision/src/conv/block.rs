@@ -1,44 +1,43 @@
-//! [`residual_block`]: a whole residual block (conv1 + ReLU, then conv2 + 1×1 shortcut +
-//! biases + ReLU, then optionally FiLM) as one custom op that keeps `h` for its backward
-//! pass when a gradient is tracked (per chunk only otherwise).
+//! [`BlockOp`]: a whole residual block (conv1 + ReLU, then conv2 + 1×1 shortcut + biases +
+//! ReLU, then optionally FiLM) as one custom op that keeps `h` for its backward pass when a
+//! gradient is tracked (per chunk only otherwise); its entry points are in `residual`, and
+//! `trunk` chains several.
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
 
-use super::cat::cat_channels;
 use super::chunk::{
     chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
 };
-use super::film::{film_candle, film_grad, film_in_place, film_scale_in_place};
+use super::film::{film_grad, film_in_place, film_scale_in_place};
 use super::im2col::{col2im, stacked_cols, Im2ColGeometry};
-use super::sum::{conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
-use super::{contiguous, pool, runs_custom_ops, slices_of, transposed_vec, Float};
+use super::{contiguous, pool, slices_of, transposed_vec, Float};
 use mpn_nn::gemm::{matmul, Mat};
 
 /// What a block's forward pass keeps for its backward pass: `h = relu(conv1(x) + b1)` and,
 /// under FiLM, the block's output before FiLM (the op's own output otherwise).
-type Kept = (Tensor, Option<Tensor>);
+pub(super) type Kept = (Tensor, Option<Tensor>);
 
 /// The whole residual block as one custom op on `(x, [W1 | b1] ⧺ [W2 | Ws | b2 + bs])`, or
 /// with FiLM on `(x, weights, film)`; see [`residual_block_film`].
 #[derive(Debug)]
-struct BlockOp {
+pub(super) struct BlockOp {
     /// conv1 on `x`: 3×3, stride 2, padding 1.
-    g1: Im2ColGeometry,
+    pub(super) g1: Im2ColGeometry,
     /// conv2 on `h`: 3×3, stride 1, padding 1.
-    g2: Im2ColGeometry,
+    pub(super) g2: Im2ColGeometry,
     /// shortcut on `x`: 1×1, stride 2, no padding.
-    gs: Im2ColGeometry,
-    c: usize,
+    pub(super) gs: Im2ColGeometry,
+    pub(super) c: usize,
     /// Constant channels `(B, C_f, H, W)` stacked in front of the op's input `x` (the
     /// camera image under a sentence map): they enter the columns but get no gradient.
     /// `g1` and `gs` span the whole stack.
-    front: Option<Tensor>,
+    pub(super) front: Option<Tensor>,
     /// Whether a gradient will be asked for (any input tracks one): only then does the
     /// forward pass keep `h` (and, under FiLM, its output before FiLM) for the whole batch.
-    keep: bool,
+    pub(super) keep: bool,
     /// What the forward pass kept for the backward pass (`(B, C, H', W')` each).
-    kept: std::sync::Mutex<Option<Kept>>,
+    pub(super) kept: std::sync::Mutex<Option<Kept>>,
 }
 
 impl BlockOp {
@@ -47,12 +46,12 @@ impl BlockOp {
     }
 
     /// Rows of conv1's stacked columns `[im2col(x); 1]`.
-    fn k1(&self) -> usize {
+    pub(super) fn k1(&self) -> usize {
         self.g1.rows() + 1
     }
 
     /// Rows of the second matmul's stacked columns `[im2col(h); im2col₁ₓ₁(x); 1]`.
-    fn k2(&self) -> usize {
+    pub(super) fn k2(&self) -> usize {
         self.g2.rows() + self.gs.rows() + 1
     }
 
@@ -67,7 +66,7 @@ impl BlockOp {
     }
 
     /// `g` (over the whole stack) split into its front part and the part of `x`.
-    fn split(&self, g: &Im2ColGeometry) -> (Im2ColGeometry, Im2ColGeometry) {
+    pub(super) fn split(&self, g: &Im2ColGeometry) -> (Im2ColGeometry, Im2ColGeometry) {
         let cf = self.front_channels();
         let part = |channels| Im2ColGeometry { channels, ..*g };
         (part(cf), part(g.channels - cf))
@@ -101,7 +100,7 @@ impl BlockOp {
     }
 
     /// The output; `film` is the `(B, 2C)` FiLM input when the op has one.
-    fn fwd<T: Float>(
+    pub(super) fn fwd<T: Float>(
         &self,
         (front, x): (Option<&[T]>, &[T]),
         b: usize,
@@ -180,7 +179,7 @@ impl BlockOp {
     /// `dx` (empty unless wanted), the flat weight gradient and the FiLM input's gradient
     /// (each if wanted). `y` is the block's output before FiLM (its output without FiLM).
     #[allow(clippy::too_many_arguments)]
-    fn bwd_cpu<T: Float>(
+    pub(super) fn bwd_cpu<T: Float>(
         &self,
         x: &Tensor,
         h: &Tensor,
@@ -316,7 +315,23 @@ impl BlockOp {
         if !want.x && !want.w && !want.film {
             return Ok((None, None, None));
         }
-        // Kept (not taken) so that a second backward pass over the same graph works too.
+        let (h, y) = self.state(film.is_some(), res)?;
+        let dev = candle_core::Device::Cpu;
+        with_float!(self.name(), dy.dtype(), T => {
+            let (dx, dw, df) = self.bwd_cpu::<T>(x, &h, w, film, &y, dy, want)?;
+            let dx = if want.x {
+                Some(Tensor::from_vec(dx, x.shape(), &dev)?)
+            } else {
+                None
+            };
+            Ok((dx, dw, df))
+        })
+    }
+
+    /// What the forward pass kept, `h` and the output before FiLM (`res`, the op's output,
+    /// without FiLM). Kept, not taken, so that a second backward pass over the same graph
+    /// works too.
+    pub(super) fn state(&self, film: bool, res: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
         let (h, pre) = self
             .kept
             .lock()
@@ -325,21 +340,12 @@ impl BlockOp {
             .ok_or_else(|| {
                 candle_core::Error::Msg("mpn-residual-block: no forward state".into())
             })?;
-        let y = match (film, &pre) {
-            (None, _) => res,
-            (Some(_), Some(pre)) => pre,
-            (Some(_), None) => candle_core::bail!("mpn-residual-block: no output before FiLM"),
+        let y = match (film, pre) {
+            (false, _) => res.clone(),
+            (true, Some(pre)) => pre,
+            (true, None) => candle_core::bail!("mpn-residual-block: no output before FiLM"),
         };
-        let dev = candle_core::Device::Cpu;
-        with_float!(self.name(), dy.dtype(), T => {
-            let (dx, dw, df) = self.bwd_cpu::<T>(x, &h, w, film, y, dy, want)?;
-            let dx = if want.x {
-                Some(Tensor::from_vec(dx, x.shape(), &dev)?)
-            } else {
-                None
-            };
-            Ok((dx, dw, df))
-        })
+        Ok((h, y))
     }
 
     fn name(&self) -> &'static str {
@@ -371,10 +377,10 @@ impl BlockOp {
 
 /// Which gradients a backward pass computes.
 #[derive(Debug, Clone, Copy)]
-struct Wanted {
-    x: bool,
-    w: bool,
-    film: bool,
+pub(super) struct Wanted {
+    pub(super) x: bool,
+    pub(super) w: bool,
+    pub(super) film: bool,
 }
 
 /// `buf` in pieces of `len` as `Some`, or `n` times `None` when `buf` is empty (an output
@@ -442,179 +448,5 @@ impl CustomOp3 for BlockOp {
         dy: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         self.bwd_all(x, w, Some(film), res, dy)
-    }
-}
-
-/// The weights of one residual block (candle conv layout).
-#[derive(Debug, Clone, Copy)]
-pub struct BlockWeights<'a> {
-    /// conv1 (3×3, stride 2, padding 1): `(C, C_in, 3, 3)`.
-    pub w1: &'a Tensor,
-    /// conv1 bias `(C,)`.
-    pub b1: &'a Tensor,
-    /// conv2 (3×3, stride 1, padding 1): `(C, C, 3, 3)`.
-    pub w2: &'a Tensor,
-    /// conv2 bias `(C,)`.
-    pub b2: &'a Tensor,
-    /// shortcut (1×1, stride 2): `(C, C_in, 1, 1)`.
-    pub ws: &'a Tensor,
-    /// shortcut bias `(C,)`.
-    pub bs: &'a Tensor,
-}
-
-/// The residual block `relu(conv2(h) + b2 + shortcut(x) + bs)` with
-/// `h = relu(conv1(x) + b1)`: `x` `(B, C_in, H, W)` → `(B, C, ⌈H/2⌉, ⌈W/2⌉)`.
-///
-/// On the CPU with f32/f64 this is one custom op: per chunk of images, conv1's matmul, the
-/// ReLU, and one matmul for conv2 + shortcut + biases, with `h` kept for the backward pass
-/// when any input tracks a gradient (which runs the same chunks in reverse; without one, `h`
-/// lives per chunk only). `x` gets one gradient, `h` never enters candle's
-/// graph. Elsewhere it is [`conv2d_fused`] followed by [`conv2d_sum`].
-pub fn residual_block(x: &Tensor, wt: BlockWeights<'_>) -> candle_core::Result<Tensor> {
-    residual_block_film(x, wt, None)
-}
-
-/// [`residual_block`] followed by FiLM: `(1 + γ) ⊙ block(x) + β` per image and channel,
-/// with `film` the `(B, 2C)` rows `[γ | β]` (e.g. a linear layer of the sentence).
-///
-/// On the CPU with f32/f64 the FiLM runs inside the block's op, on each chunk while it is
-/// in cache, and its backward pass gives `film` its gradient straight from the chunks
-/// (with candle's own row sums); elsewhere it is candle's `broadcast_mul` and
-/// `broadcast_add`. Both give the same forward values.
-pub fn residual_block_film(
-    x: &Tensor,
-    wt: BlockWeights<'_>,
-    film: Option<&Tensor>,
-) -> candle_core::Result<Tensor> {
-    block(None, x, wt, film)
-}
-
-/// [`residual_block_film`] on the channel stack `[front ⧺ x]` (`front` `(B, C_f, H, W)`,
-/// `x` `(B, C_x, H, W)`, the weights' input channels `C_f + C_x`) without building it:
-/// `residual_block_film(&cat_channels(front, x)?, wt, film)` with the same values, for a
-/// constant `front` such as a camera image under a sentence map.
-///
-/// On the CPU with f32/f64 the fused op reads the front's columns straight from `front`
-/// and gives only `x` a gradient: no stacked copy of the batch, and no input gradient for
-/// the constant channels. A `front` that tracks a gradient, or another device, takes the
-/// stacked path.
-pub fn residual_block_film_stacked(
-    front: &Tensor,
-    x: &Tensor,
-    wt: BlockWeights<'_>,
-    film: Option<&Tensor>,
-) -> candle_core::Result<Tensor> {
-    let ((bf, _, hf, wf), (b, _, h, w)) = (front.dims4()?, x.dims4()?);
-    if (bf, hf, wf) != (b, h, w) {
-        candle_core::bail!(
-            "residual_block: front {:?} and x {:?} differ in batch or size",
-            front.shape(),
-            x.shape()
-        )
-    }
-    if front.track_op() || !runs_custom_ops(x) || front.dtype() != x.dtype() {
-        return block(None, &cat_channels(front, x)?, wt, film);
-    }
-    block(Some(front), x, wt, film)
-}
-
-/// The block on `[front ⧺ x]` (`x` alone without a front); see [`residual_block_film`].
-fn block(
-    front: Option<&Tensor>,
-    x: &Tensor,
-    wt: BlockWeights<'_>,
-    film: Option<&Tensor>,
-) -> candle_core::Result<Tensor> {
-    let (b, c_x, h, w) = x.dims4()?;
-    let c_in = c_x + front.map_or(Ok(0), |f| f.dim(1))?;
-    let c = wt.w1.dim(0)?;
-    for (name, t, want) in [
-        ("w1", wt.w1, vec![c, c_in, 3, 3]),
-        ("w2", wt.w2, vec![c, c, 3, 3]),
-        ("ws", wt.ws, vec![c, c_in, 1, 1]),
-        ("b1", wt.b1, vec![c]),
-        ("b2", wt.b2, vec![c]),
-        ("bs", wt.bs, vec![c]),
-    ] {
-        if t.dims() != want.as_slice() {
-            candle_core::bail!(
-                "residual_block: {name} is {:?}, expected {want:?}",
-                t.shape()
-            )
-        }
-    }
-    let geo = |channels, height, width, k, stride, padding| Im2ColGeometry {
-        channels,
-        height,
-        width,
-        kernel_h: k,
-        kernel_w: k,
-        stride,
-        padding,
-    };
-    let g1 = geo(c_in, h, w, 3, 2, 1);
-    g1.check()?;
-    if let Some(f) = film {
-        if f.dims() != [b, 2 * c] {
-            candle_core::bail!(
-                "residual_block: film is {:?}, expected [{b}, {}]",
-                f.shape(),
-                2 * c
-            )
-        }
-    }
-    let (oh, ow) = (g1.out_h(), g1.out_w());
-    let g2 = geo(c, oh, ow, 3, 1, 1);
-    let gs = geo(c_in, h, w, 1, 2, 0);
-    if front.is_none() && !runs_custom_ops(x) {
-        let o = ConvOptions {
-            stride: 2,
-            padding: 1,
-            relu: true,
-        };
-        let hh = conv2d_fused(x, wt.w1, Some(wt.b1), o)?;
-        let inputs = [
-            ConvInput {
-                x: &hh,
-                w: wt.w2,
-                stride: 1,
-                padding: 1,
-            },
-            ConvInput {
-                x,
-                w: wt.ws,
-                stride: 2,
-                padding: 0,
-            },
-        ];
-        let y = conv2d_sum(&inputs, Some(&(wt.b2 + wt.bs)?), true)?;
-        return match film {
-            Some(f) => film_candle(&y, f),
-            None => Ok(y),
-        };
-    }
-    let w1 = Tensor::cat(&[wt.w1.reshape((c, g1.rows()))?, wt.b1.reshape((c, 1))?], 1)?;
-    let w2 = Tensor::cat(
-        &[
-            wt.w2.reshape((c, g2.rows()))?,
-            wt.ws.reshape((c, gs.rows()))?,
-            (wt.b2 + wt.bs)?.reshape((c, 1))?,
-        ],
-        1,
-    )?;
-    let flat = Tensor::cat(&[w1.flatten_all()?, w2.flatten_all()?], 0)?;
-    let keep = x.track_op() || flat.track_op() || film.is_some_and(Tensor::track_op);
-    let op = BlockOp {
-        g1,
-        g2,
-        gs,
-        c,
-        front: front.map(|f| f.detach().contiguous()).transpose()?,
-        keep,
-        kept: std::sync::Mutex::new(None),
-    };
-    match film {
-        Some(f) => x.contiguous()?.apply_op3(&flat, &f.contiguous()?, op),
-        None => x.contiguous()?.apply_op2(&flat, op),
     }
 }

@@ -32,7 +32,9 @@
 //! `h` for its backward pass when a gradient is tracked; [`residual_block_film`] also
 //! applies FiLM inside the op, on each chunk while it is in cache, and
 //! [`residual_block_film_stacked`] runs it on a channel stack of a constant front (a camera
-//! image) and the input without building the stack. [`Im2Col`] and
+//! image) and the input without building the stack; [`residual_trunk`] runs several blocks
+//! one after the other in one op, so that candle's backward pass does not zero-fill and add
+//! a gradient for every block's output. [`Im2Col`] and
 //! [`Col2Im`] are also exposed as differentiable custom ops on the whole batch (each the
 //! other's backward pass). Only the CPU device with f32 or f64 runs the custom ops; other
 //! devices and dtypes fall back to candle's `conv2d`.
@@ -40,8 +42,9 @@
 //! Files: `im2col` (geometry and the column kernels), `stretch` (their fast path for
 //! same convolutions: a row as one stretch of the plane), `chunk` (batch chunks and the layout
 //! changes between matmul results and images; the products are `mpn_nn::gemm`'s), `sum`
-//! ([`conv2d_sum`] and its one-input forms), `block` ([`residual_block`],
-//! [`residual_block_film`], [`residual_block_film_stacked`]), `film` (FiLM inside the
+//! ([`conv2d_sum`] and its one-input forms), `block` (the block's op), `residual` (its
+//! entry points [`residual_block`], [`residual_block_film`],
+//! [`residual_block_film_stacked`]), `trunk` ([`residual_trunk`]), `film` (FiLM inside the
 //! block op), `cat` ([`cat_channels`]); this one holds the plumbing they share (element
 //! types, CPU slices, the dtype dispatch).
 //!
@@ -73,16 +76,21 @@ mod cat;
 mod chunk;
 mod film;
 mod im2col;
+mod residual;
 mod stretch;
 mod sum;
+mod trunk;
 
 use mpn_nn::pool;
 
-pub use block::{residual_block, residual_block_film, residual_block_film_stacked, BlockWeights};
 pub use cat::cat_channels;
 pub use chunk::CHUNK_BYTES;
 pub use im2col::{Col2Im, Im2Col, Im2ColGeometry};
+pub use residual::{
+    residual_block, residual_block_film, residual_block_film_stacked, BlockWeights,
+};
 pub use sum::{conv2d, conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
+pub use trunk::{residual_trunk, TrunkBlock};
 
 /// Element types the custom ops support.
 trait Float: WithDType + Copy + Send + Sync + std::ops::AddAssign + Default + PartialOrd {}

@@ -599,7 +599,12 @@ fn a_block_on_a_constant_front_equals_the_block_on_the_stack() -> candle_core::R
 }
 
 /// Random weights of a `c_in → c` residual block as variables, in [`block_weights`]' order.
-fn block_vars(c_in: usize, c: usize, dtype: DType, dev: &Device) -> candle_core::Result<Vec<Var>> {
+pub(crate) fn block_vars(
+    c_in: usize,
+    c: usize,
+    dtype: DType,
+    dev: &Device,
+) -> candle_core::Result<Vec<Var>> {
     [
         vec![c, c_in, 3, 3],
         vec![c],
@@ -614,7 +619,7 @@ fn block_vars(c_in: usize, c: usize, dtype: DType, dev: &Device) -> candle_core:
 }
 
 /// A block's six weights in the order w1, b1, w2, b2, ws, bs.
-fn block_weights(t: [&Tensor; 6]) -> mpn_vision::conv::BlockWeights<'_> {
+pub(crate) fn block_weights(t: [&Tensor; 6]) -> mpn_vision::conv::BlockWeights<'_> {
     let [w1, b1, w2, b2, ws, bs] = t;
     mpn_vision::conv::BlockWeights {
         w1,

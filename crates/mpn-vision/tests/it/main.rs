@@ -2,6 +2,7 @@
 
 mod conv;
 mod encoder;
+mod trunk;
 
 use candle_core::Tensor;
 

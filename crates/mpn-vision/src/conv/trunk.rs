@@ -1,0 +1,326 @@
+//! [`residual_trunk`]: several residual blocks in a row as one custom op.
+//!
+//! Chained as separate ops, each block's output is a node of candle's graph, and candle's
+//! backward pass gives it a zero-filled gradient to which it adds the next block's input
+//! gradient: two passes over the largest activations of the network that compute nothing.
+//! The trunk runs the same [`BlockOp`]s one after the other on its own buffers, so only its
+//! input, its output, the weights and the FiLM inputs meet candle's graph.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
+
+use super::block::{BlockOp, Wanted};
+use super::residual::{checked, prepared, residual_block_film, residual_block_film_stacked};
+use super::{contiguous, runs_custom_ops, slices_of, BlockWeights, Float};
+
+/// One block of a [`residual_trunk`]: its weights and, under FiLM, its `(B, 2C)` rows
+/// `[γ | β]`.
+#[derive(Debug, Clone, Copy)]
+pub struct TrunkBlock<'a> {
+    /// The block's weights.
+    pub weights: BlockWeights<'a>,
+    /// Its FiLM input, if it has one.
+    pub film: Option<&'a Tensor>,
+}
+
+/// The blocks one after the other: the first on `[front ⧺ x]` (on `x` alone without a
+/// front), each later one on the output of the one before, each as
+/// [`residual_block_film_stacked`] / [`super::residual_block_film`] computes it — the same
+/// values and gradients (up to the sign of zeros, which candle's accumulation between the
+/// separate ops turns positive).
+///
+/// On the CPU with f32/f64, with every block under FiLM or none, this is one custom op on
+/// `(x, flat weights of all blocks, flat FiLM inputs of all blocks)`; otherwise (another
+/// device, a tracked `front`, FiLM on some blocks only) it is the chain of blocks.
+pub fn residual_trunk(
+    front: Option<&Tensor>,
+    x: &Tensor,
+    blocks: &[TrunkBlock<'_>],
+) -> candle_core::Result<Tensor> {
+    let filmed = blocks.iter().filter(|b| b.film.is_some()).count();
+    let fused = runs_custom_ops(x)
+        && !blocks.is_empty()
+        && (filmed == 0 || filmed == blocks.len())
+        && front.is_none_or(|f| !f.track_op() && f.dtype() == x.dtype());
+    if !fused {
+        return chain(front, x, blocks);
+    }
+    if let Some(f) = front {
+        let ((bf, _, hf, wf), (b, _, h, w)) = (f.dims4()?, x.dims4()?);
+        if (bf, hf, wf) != (b, h, w) {
+            candle_core::bail!(
+                "residual_trunk: front {:?} and x {:?} differ in batch or size",
+                f.shape(),
+                x.shape()
+            )
+        }
+    }
+    let (b, c_x, mut h, mut w) = x.dims4()?;
+    let mut c_in = c_x + front.map_or(Ok(0), |f| f.dim(1))?;
+    let (mut ops, mut flats, mut films) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, block) in blocks.iter().enumerate() {
+        let geometry = checked((b, c_in, h, w), block.weights, block.film)?;
+        let (op, flat) = prepared(front.filter(|_| i == 0), geometry, block.weights)?;
+        (c_in, h, w) = (op.c, op.g1.out_h(), op.g1.out_w());
+        ops.push(op);
+        flats.push(flat);
+        if let Some(f) = block.film {
+            films.push(f.contiguous()?.flatten_all()?);
+        }
+    }
+    let flat = Tensor::cat(&flats, 0)?;
+    let film = (!films.is_empty())
+        .then(|| Tensor::cat(&films, 0))
+        .transpose()?;
+    let keep = x.track_op() || flat.track_op() || film.as_ref().is_some_and(Tensor::track_op);
+    for op in &mut ops {
+        op.keep = keep;
+    }
+    let op = TrunkOp {
+        blocks: ops,
+        keep,
+        outputs: std::sync::Mutex::new(None),
+    };
+    match film {
+        Some(f) => x.contiguous()?.apply_op3(&flat, &f, op),
+        None => x.contiguous()?.apply_op2(&flat, op),
+    }
+}
+
+/// The trunk as separate block ops.
+fn chain(
+    front: Option<&Tensor>,
+    x: &Tensor,
+    blocks: &[TrunkBlock<'_>],
+) -> candle_core::Result<Tensor> {
+    let mut x = x.clone();
+    for (i, block) in blocks.iter().enumerate() {
+        x = match front.filter(|_| i == 0) {
+            Some(f) => residual_block_film_stacked(f, &x, block.weights, block.film)?,
+            None => residual_block_film(&x, block.weights, block.film)?,
+        };
+    }
+    Ok(x)
+}
+
+#[derive(Debug)]
+struct TrunkOp {
+    blocks: Vec<BlockOp>,
+    /// Whether a gradient will be asked for: only then are the blocks' outputs kept.
+    keep: bool,
+    /// The output of every block but the last (the next one's input), from the forward
+    /// pass, for the backward pass.
+    outputs: std::sync::Mutex<Option<Vec<Tensor>>>,
+}
+
+impl TrunkOp {
+    fn name(&self) -> &'static str {
+        "mpn-residual-trunk"
+    }
+
+    /// Block `i`'s output shape for a batch of `b`.
+    fn out_shape(&self, i: usize, b: usize) -> Shape {
+        let op = &self.blocks[i];
+        Shape::from((b, op.c, op.g1.out_h(), op.g1.out_w()))
+    }
+
+    /// `(start, len)` of block `i`'s flat weights and of its flat FiLM input for `b` images.
+    fn spans(&self, i: usize, b: usize) -> ((usize, usize), (usize, usize)) {
+        let weights = |op: &BlockOp| op.c * (op.k1() + op.k2());
+        let films = |op: &BlockOp| b * 2 * op.c;
+        let w0 = self.blocks[..i].iter().map(weights).sum();
+        let f0 = self.blocks[..i].iter().map(films).sum();
+        let op = &self.blocks[i];
+        ((w0, weights(op)), (f0, films(op)))
+    }
+
+    fn fwd<T: Float>(
+        &self,
+        x: &[T],
+        b: usize,
+        w: &[T],
+        film: Option<&[T]>,
+    ) -> candle_core::Result<Vec<T>> {
+        let front = self.blocks[0]
+            .front
+            .as_ref()
+            .map(Tensor::storage_and_layout);
+        let front = front
+            .as_ref()
+            .map(|g| slices_of::<T>(std::slice::from_ref(g)));
+        let front = front.transpose()?.map(|v| v[0]);
+        let mut outputs: Vec<Vec<T>> = Vec::with_capacity(self.blocks.len());
+        for (i, op) in self.blocks.iter().enumerate() {
+            let ((w0, wn), (f0, fn_)) = self.spans(i, b);
+            let input = match i {
+                0 => (front, x),
+                _ => (None, &outputs[i - 1][..]),
+            };
+            let out = op.fwd(input, b, &w[w0..w0 + wn], film.map(|f| &f[f0..f0 + fn_]))?;
+            if !self.keep && i > 0 {
+                outputs[i - 1] = Vec::new();
+            }
+            outputs.push(out);
+        }
+        let last = outputs.pop().unwrap_or_default();
+        if self.keep {
+            let dev = candle_core::Device::Cpu;
+            let kept = outputs
+                .into_iter()
+                .enumerate()
+                .map(|(i, o)| Tensor::from_vec(o, self.out_shape(i, b), &dev))
+                .collect::<candle_core::Result<Vec<_>>>()?;
+            if let Ok(mut slot) = self.outputs.lock() {
+                *slot = Some(kept);
+            }
+        }
+        Ok(last)
+    }
+
+    fn cpu_fwd_all(
+        &self,
+        (s1, l1): (&CpuStorage, &Layout),
+        (s2, l2): (&CpuStorage, &Layout),
+        film: Option<(&CpuStorage, &Layout)>,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let first = &self.blocks[0];
+        let b = first.split(&first.g1).1.batch(l1.shape())?;
+        let name = self.name();
+        let out = with_float!(name, s1.dtype(), T => {
+            let x = contiguous::<T>(s1, l1, name)?;
+            let w = contiguous::<T>(s2, l2, name)?;
+            let f = film.map(|(s, l)| contiguous::<T>(s, l, name)).transpose()?;
+            T::to_cpu_storage_owned(self.fwd(x, b, w, f)?)
+        });
+        Ok((out, self.out_shape(self.blocks.len() - 1, b)))
+    }
+
+    /// The blocks' backward passes from the last to the first, each one's input gradient
+    /// the output gradient of the one before.
+    fn bwd_all(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        film: Option<&Tensor>,
+        res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (want_x, want_w) = (x.track_op(), w.track_op());
+        let want_f = film.is_some_and(Tensor::track_op);
+        if !want_x && !want_w && !want_f {
+            return Ok((None, None, None));
+        }
+        let outputs = self
+            .outputs
+            .lock()
+            .ok()
+            .and_then(|k| k.clone())
+            .ok_or_else(|| candle_core::Error::Msg(format!("{}: no forward state", self.name())))?;
+        let b = x.dim(0)?;
+        let n = self.blocks.len();
+        let dev = candle_core::Device::Cpu;
+        let (mut dws, mut dfs) = (vec![None; n], vec![None; n]);
+        let mut dy = dy.clone();
+        let mut dx = None;
+        for (i, op) in self.blocks.iter().enumerate().rev() {
+            let input = if i == 0 { x } else { &outputs[i - 1] };
+            let output = if i + 1 == n { res } else { &outputs[i] };
+            let (h, y) = op.state(film.is_some(), output)?;
+            let ((w0, wn), (f0, fn_)) = self.spans(i, b);
+            let w_i = w.narrow(0, w0, wn)?;
+            let film_i = film
+                .map(|f| f.narrow(0, f0, fn_)?.reshape((b, 2 * op.c)))
+                .transpose()?;
+            let want = Wanted {
+                x: i > 0 || want_x,
+                w: want_w,
+                film: want_f,
+            };
+            with_float!(self.name(), dy.dtype(), T => {
+                let (d, dw, df) = op.bwd_cpu::<T>(input, &h, &w_i, film_i.as_ref(), &y, &dy, want)?;
+                (dws[i], dfs[i]) = (dw, df);
+                if want.x {
+                    let d = Tensor::from_vec(d, input.shape(), &dev)?;
+                    match i {
+                        0 => dx = Some(d),
+                        _ => dy = d,
+                    }
+                }
+            });
+        }
+        let flat = |parts: Vec<Option<Tensor>>| -> candle_core::Result<Option<Tensor>> {
+            let parts: Option<Vec<Tensor>> = parts.into_iter().collect();
+            parts
+                .map(|p| {
+                    let p = p
+                        .iter()
+                        .map(Tensor::flatten_all)
+                        .collect::<candle_core::Result<Vec<_>>>()?;
+                    Tensor::cat(&p, 0)
+                })
+                .transpose()
+        };
+        let dw = if want_w { flat(dws)? } else { None };
+        let df = if want_f { flat(dfs)? } else { None };
+        Ok((dx, dw, df))
+    }
+}
+
+impl CustomOp2 for TrunkOp {
+    fn name(&self) -> &'static str {
+        TrunkOp::name(self)
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        self.cpu_fwd_all((s1, l1), (s2, l2), None)
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let (dx, dw, _) = self.bwd_all(x, w, None, res, dy)?;
+        Ok((dx, dw))
+    }
+}
+
+/// The trunk under FiLM: the third input is every block's `(B, 2C)` FiLM rows, flattened
+/// and concatenated.
+impl CustomOp3 for TrunkOp {
+    fn name(&self) -> &'static str {
+        TrunkOp::name(self)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        self.cpu_fwd_all((s1, l1), (s2, l2), Some((s3, l3)))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        film: &Tensor,
+        res: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        self.bwd_all(x, w, Some(film), res, dy)
+    }
+}
