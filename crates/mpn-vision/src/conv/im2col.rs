@@ -138,8 +138,9 @@ impl RowSpan {
 }
 
 /// Appends the `N` values of a column-matrix row with span `span` (`None`: the row lies
-/// wholly in the padding) for the image `plane` to `dst`, zeros included, so that no buffer
-/// has to be zero-filled first.
+/// wholly in the padding) for the image `plane` to `dst`: the row zero-filled in one pass,
+/// then the values read inside the image copied over it, a slice per output row (pushing
+/// them one by one, interleaved with the padding, costs a capacity check per value).
 fn push_im2col_block<T: Float>(
     plane: &[T],
     g: &Im2ColGeometry,
@@ -148,28 +149,29 @@ fn push_im2col_block<T: Float>(
     dst: &mut Vec<T>,
 ) {
     let (w, s, p) = (g.width, g.stride, g.padding);
-    let zero = T::default();
-    let pad = |dst: &mut Vec<T>, k: usize| dst.resize(dst.len() + k, zero);
+    let start = dst.len();
+    dst.resize(start + oh_n * ow_n, T::default());
     let Some(span) = span else {
-        pad(dst, oh_n * ow_n);
         return;
     };
+    let out = &mut dst[start..];
     let len = span.cols.len();
-    pad(dst, span.rows.start * ow_n);
     for oh in span.rows.clone() {
         let src = &plane[(oh * s + span.i - p) * w + span.iw0..];
-        pad(dst, span.cols.start);
+        let row = &mut out[oh * ow_n + span.cols.start..][..len];
         if s == 1 {
-            dst.extend_from_slice(&src[..len]);
+            row.copy_from_slice(&src[..len]);
         } else if s == 2 && src.len() >= 2 * len {
             // A constant stride the compiler turns into vector shuffles, unlike `step_by`.
-            dst.extend(src[..2 * len].chunks_exact(2).map(|c| c[0]));
+            for (d, c) in row.iter_mut().zip(src.chunks_exact(2)) {
+                *d = c[0];
+            }
         } else {
-            dst.extend(src[..(len - 1) * s + 1].iter().step_by(s).copied());
+            for (d, v) in row.iter_mut().zip(src.iter().step_by(s)) {
+                *d = *v;
+            }
         }
-        pad(dst, ow_n - span.cols.end);
     }
-    pad(dst, (oh_n - span.rows.end) * ow_n);
 }
 
 /// Adds a row of the column matrix (`N` values in `src`) with span `span` (`None`: the

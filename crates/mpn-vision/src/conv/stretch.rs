@@ -43,18 +43,23 @@ impl Tap {
     /// Zeroes the positions of the stretch `s` (held in `block`, from its start) that read
     /// padding: the first and last columns of its rows outside `cols`.
     fn zero_edges<T: Float>(&self, s: &Range<usize>, ow_n: usize, block: &mut [T]) {
-        if self.cols.start == 0 && self.cols.end == ow_n {
-            return;
-        }
         let zero = T::default();
-        for oh in self.rows.clone() {
-            let row = oh * ow_n;
-            // Element by element: the edges are a position or two wide, too short for
-            // `fill`'s call.
-            let left = row.max(s.start)..(row + self.cols.start).min(s.end);
-            let right = (row + self.cols.end).max(s.start)..(row + ow_n).min(s.end);
-            for q in left.chain(right) {
-                block[q - s.start] = zero;
+        // One edge column at a time, as a strided run down the tap's rows: the edges are a
+        // position or two wide, too short for `fill`.
+        for e in (0..self.cols.start).chain(self.cols.end..ow_n) {
+            // Rows `oh` with `s.start ≤ oh·W_out + e < s.end`.
+            let first = s
+                .start
+                .saturating_sub(e)
+                .div_ceil(ow_n)
+                .max(self.rows.start);
+            let end = s.end.saturating_sub(e).div_ceil(ow_n).min(self.rows.end);
+            if first >= end {
+                continue;
+            }
+            let at = first * ow_n + e - s.start;
+            for v in block[at..].iter_mut().step_by(ow_n).take(end - first) {
+                *v = zero;
             }
         }
     }
