@@ -5,6 +5,7 @@ use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor, WithDType};
 use rayon::prelude::*;
 
+use super::pairs::Pairs;
 use super::stretch::Stretches;
 use super::{contiguous, Float};
 
@@ -90,7 +91,13 @@ impl Im2ColGeometry {
 
 /// Output positions `o < out_n` whose input index `o·s + k − p` lies inside `0..len`, as
 /// `lo..hi` (one axis: `len` is `H` or `W`, `k` the kernel tap on that axis).
-fn valid_range(len: usize, out_n: usize, k: usize, s: usize, p: usize) -> (usize, usize) {
+pub(super) fn valid_range(
+    len: usize,
+    out_n: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+) -> (usize, usize) {
     let lo = p.saturating_sub(k).div_ceil(s).min(out_n);
     let hi = if len + p > k {
         ((len + p - k - 1) / s + 1).min(out_n)
@@ -204,11 +211,15 @@ fn col2im_block<T: Float>(src: &[T], g: &Im2ColGeometry, span: Option<&RowSpan>,
 
 /// Appends the im2col of the `bc` images in `x` (`(bc, C, H, W)`, contiguous), the
 /// `(K, bc·N)` matrix, to `cols` row by row: as whole stretches of the planes where the
-/// geometry allows ([`Stretches`]), else one output row at a time.
+/// geometry allows ([`Stretches`]), three taps per input row at stride 2 ([`Pairs`]), else
+/// one output row at a time.
 fn push_im2col<T: Float>(cols: &mut Vec<T>, x: &[T], bc: usize, g: &Im2ColGeometry) {
     cols.reserve(g.rows() * bc * g.pixels());
     if let Some(st) = Stretches::of(g) {
         return st.push_im2col(cols, x, bc);
+    }
+    if let Some(p) = Pairs::of(g) {
+        return p.push_im2col(cols, x, bc);
     }
     let hw = g.height * g.width;
     let k2 = g.kernel_h * g.kernel_w;
@@ -240,6 +251,9 @@ pub(super) fn col2im<T: Float>(
     if !par {
         if let Some(st) = Stretches::of(g) {
             return st.col2im(cols, bc, dx);
+        }
+        if let Some(p) = Pairs::of(g) {
+            return p.col2im(cols, bc, dx);
         }
     }
     let k2 = g.kernel_h * g.kernel_w;
@@ -396,6 +410,19 @@ mod tests {
             stride: rng.random_range(1..=3),
             padding: rng.random_range(0..=2),
         };
+        // One draw in four is conv1's form (three-wide taps at stride 2 on an even width),
+        // which has a kernel of its own.
+        let g = if rng.random_range(0..4) == 0 {
+            Im2ColGeometry {
+                stride: 2,
+                kernel_w: 3,
+                padding: 1,
+                width: 2 * rng.random_range(1..=5),
+                ..g
+            }
+        } else {
+            g
+        };
         g.check().is_ok().then(|| (g, rng.random_range(1..=3)))
     }
 
@@ -434,12 +461,12 @@ mod tests {
         // The op and the fused ops' stacked columns share one kernel;
         // both must match the per-element formula for every stride, padding and kernel.
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let mut stretched = [0usize; 2];
+        let mut kernels = [0usize; 3];
         for _ in 0..200 {
             let Some((g, b)) = random_geometry(&mut rng) else {
                 continue;
             };
-            stretched[usize::from(Stretches::of(&g).is_some())] += 1;
+            kernels[kernel(&g)] += 1;
             let x: Vec<f64> = (0..b * g.image_len())
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect();
@@ -454,8 +481,18 @@ mod tests {
             assert_eq!(cols, want.as_slice(), "{g:?}");
             assert!(ones.iter().all(|v| *v == 1.0));
         }
-        // Both kernels, the stretches and the row-by-row one, were checked.
-        assert!(stretched.iter().all(|n| *n >= 10), "{stretched:?}");
+        // All three kernels, the stretches, the pairs and the row-by-row one, were checked.
+        assert!(kernels.iter().all(|n| *n >= 10), "{kernels:?}");
+    }
+
+    /// Which kernel im2col and col2im take for `g`: 0 the stretches, 1 the pairs, 2 the
+    /// row-by-row one.
+    fn kernel(g: &Im2ColGeometry) -> usize {
+        match (Stretches::of(g), Pairs::of(g)) {
+            (Some(_), _) => 0,
+            (None, Some(_)) => 1,
+            (None, None) => 2,
+        }
     }
 
     #[test]
@@ -464,10 +501,12 @@ mod tests {
         // order, as the kernels add them: the same sums to the bit for every stride, width,
         // padding and kernel, serial and parallel.
         let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut kernels = [0usize; 3];
         for _ in 0..300 {
             let Some((g, b)) = random_geometry(&mut rng) else {
                 continue;
             };
+            kernels[kernel(&g)] += 1;
             let cols: Vec<f32> = (0..g.rows() * b * g.pixels())
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect();
@@ -481,6 +520,7 @@ mod tests {
                 assert_eq!(bits(&got), bits(&want), "{g:?}, par = {par}");
             }
         }
+        assert!(kernels.iter().all(|n| *n >= 10), "{kernels:?}");
     }
 
     #[test]

@@ -40,7 +40,8 @@
 //! devices and dtypes fall back to candle's `conv2d`.
 //!
 //! Files: `im2col` (geometry and the column kernels), `stretch` (their fast path for
-//! same convolutions: a row as one stretch of the plane), `chunk` (batch chunks and the layout
+//! same convolutions: a row as one stretch of the plane), `pairs` (their fast path for
+//! conv1: three taps from one pass over each input row), `chunk` (batch chunks and the layout
 //! changes between matmul results and images; the products are `mpn_nn::gemm`'s), `sum`
 //! ([`conv2d_sum`] and its one-input forms), `block` (the block's op), `residual` (its
 //! entry points [`residual_block`], [`residual_block_film`],
@@ -76,6 +77,7 @@ mod cat;
 mod chunk;
 mod film;
 mod im2col;
+mod pairs;
 mod residual;
 mod stretch;
 mod sum;

@@ -7,7 +7,8 @@
 //! instead of one short copy or add per output row. The values are those of the
 //! row-by-row kernels, added in the same order. (Strided convolutions read every `s`-th
 //! pixel; splitting their planes into phase planes to get the same form was measured
-//! slower than reading them row by row, docs/performance.md.)
+//! slower than reading them row by row, docs/performance.md; conv1's form has a fast path
+//! of its own in `pairs`.)
 
 use std::ops::Range;
 
