@@ -70,18 +70,30 @@ pub fn residual_block_film_stacked(
     wt: BlockWeights<'_>,
     film: Option<&Tensor>,
 ) -> candle_core::Result<Tensor> {
+    check_front("residual_block", front, x)?;
+    if !reads_in_place(front, x) {
+        return block(None, &cat_channels(front, x)?, wt, film);
+    }
+    block(Some(front), x, wt, film)
+}
+
+/// An error naming `op` unless `front` and `x` have the same batch and image size.
+pub(super) fn check_front(op: &str, front: &Tensor, x: &Tensor) -> candle_core::Result<()> {
     let ((bf, _, hf, wf), (b, _, h, w)) = (front.dims4()?, x.dims4()?);
     if (bf, hf, wf) != (b, h, w) {
         candle_core::bail!(
-            "residual_block: front {:?} and x {:?} differ in batch or size",
+            "{op}: front {:?} and x {:?} differ in batch or size",
             front.shape(),
             x.shape()
         )
     }
-    if front.track_op() || !runs_custom_ops(x) || front.dtype() != x.dtype() {
-        return block(None, &cat_channels(front, x)?, wt, film);
-    }
-    block(Some(front), x, wt, film)
+    Ok(())
+}
+
+/// Whether the block op can read `front` in place as constant channels in front of `x`
+/// (a CPU op on a front that tracks no gradient, of `x`'s dtype).
+pub(super) fn reads_in_place(front: &Tensor, x: &Tensor) -> bool {
+    !front.track_op() && runs_custom_ops(x) && front.dtype() == x.dtype()
 }
 
 /// The block on `[front ⧺ x]` (`x` alone without a front); see [`residual_block_film`].

@@ -10,7 +10,10 @@ use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
 
 use super::block::{BlockOp, Wanted};
-use super::residual::{checked, prepared, residual_block_film, residual_block_film_stacked};
+use super::residual::{
+    check_front, checked, prepared, reads_in_place, residual_block_film,
+    residual_block_film_stacked,
+};
 use super::{contiguous, runs_custom_ops, slices_of, BlockWeights, Float};
 
 /// One block of a [`residual_trunk`]: its weights and, under FiLM, its `(B, 2C)` rows
@@ -41,19 +44,12 @@ pub fn residual_trunk(
     let fused = runs_custom_ops(x)
         && !blocks.is_empty()
         && (filmed == 0 || filmed == blocks.len())
-        && front.is_none_or(|f| !f.track_op() && f.dtype() == x.dtype());
+        && front.is_none_or(|f| reads_in_place(f, x));
     if !fused {
         return chain(front, x, blocks);
     }
     if let Some(f) = front {
-        let ((bf, _, hf, wf), (b, _, h, w)) = (f.dims4()?, x.dims4()?);
-        if (bf, hf, wf) != (b, h, w) {
-            candle_core::bail!(
-                "residual_trunk: front {:?} and x {:?} differ in batch or size",
-                f.shape(),
-                x.shape()
-            )
-        }
+        check_front("residual_trunk", f, x)?;
     }
     let (b, c_x, mut h, mut w) = x.dims4()?;
     let mut c_in = c_x + front.map_or(Ok(0), |f| f.dim(1))?;
