@@ -4,7 +4,7 @@
 //! `trunk` chains several.
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
+use candle_core::{CpuStorage, Layout, Shape, Tensor, WithDType};
 
 use super::chunk::{
     chunk_images, images_product, sum_transposed, to_matrix, weight_grad_part, Pass,
@@ -393,60 +393,4 @@ fn optional_chunks<T>(buf: &mut [T], len: usize, n: usize) -> Vec<Option<&mut [T
     }
 }
 
-impl CustomOp2 for BlockOp {
-    fn name(&self) -> &'static str {
-        BlockOp::name(self)
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        self.cpu_fwd_all((s1, l1), (s2, l2), None)
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        res: &Tensor,
-        dy: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let (dx, dw, _) = self.bwd_all(x, w, None, res, dy)?;
-        Ok((dx, dw))
-    }
-}
-
-/// The block with FiLM: the third input is the `(B, 2C)` FiLM input.
-impl CustomOp3 for BlockOp {
-    fn name(&self) -> &'static str {
-        BlockOp::name(self)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        self.cpu_fwd_all((s1, l1), (s2, l2), Some((s3, l3)))
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        film: &Tensor,
-        res: &Tensor,
-        dy: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        self.bwd_all(x, w, Some(film), res, dy)
-    }
-}
+film_custom_ops!(BlockOp);

@@ -72,6 +72,76 @@ macro_rules! with_float {
     };
 }
 
+/// candle's `CustomOp2` (without FiLM) and `CustomOp3` (with the FiLM input third) for an
+/// op type with inherent `name()`, `cpu_fwd_all(x, w, film)` and
+/// `bwd_all(x, w, film, res, dy)`: the block's op and the trunk's.
+macro_rules! film_custom_ops {
+    ($op:ty) => {
+        impl candle_core::CustomOp2 for $op {
+            fn name(&self) -> &'static str {
+                <$op>::name(self)
+            }
+
+            fn cpu_fwd(
+                &self,
+                s1: &candle_core::CpuStorage,
+                l1: &candle_core::Layout,
+                s2: &candle_core::CpuStorage,
+                l2: &candle_core::Layout,
+            ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+                self.cpu_fwd_all((s1, l1), (s2, l2), None)
+            }
+
+            fn bwd(
+                &self,
+                x: &candle_core::Tensor,
+                w: &candle_core::Tensor,
+                res: &candle_core::Tensor,
+                dy: &candle_core::Tensor,
+            ) -> candle_core::Result<(Option<candle_core::Tensor>, Option<candle_core::Tensor>)>
+            {
+                let (dx, dw, _) = self.bwd_all(x, w, None, res, dy)?;
+                Ok((dx, dw))
+            }
+        }
+
+        impl candle_core::CustomOp3 for $op {
+            fn name(&self) -> &'static str {
+                <$op>::name(self)
+            }
+
+            #[allow(clippy::too_many_arguments)]
+            fn cpu_fwd(
+                &self,
+                s1: &candle_core::CpuStorage,
+                l1: &candle_core::Layout,
+                s2: &candle_core::CpuStorage,
+                l2: &candle_core::Layout,
+                s3: &candle_core::CpuStorage,
+                l3: &candle_core::Layout,
+            ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+                self.cpu_fwd_all((s1, l1), (s2, l2), Some((s3, l3)))
+            }
+
+            #[allow(clippy::type_complexity)]
+            fn bwd(
+                &self,
+                x: &candle_core::Tensor,
+                w: &candle_core::Tensor,
+                film: &candle_core::Tensor,
+                res: &candle_core::Tensor,
+                dy: &candle_core::Tensor,
+            ) -> candle_core::Result<(
+                Option<candle_core::Tensor>,
+                Option<candle_core::Tensor>,
+                Option<candle_core::Tensor>,
+            )> {
+                self.bwd_all(x, w, Some(film), res, dy)
+            }
+        }
+    };
+}
+
 mod block;
 mod cat;
 mod chunk;

@@ -7,7 +7,7 @@
 //! input, its output, the weights and the FiLM inputs meet candle's graph.
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
+use candle_core::{CpuStorage, Layout, Shape, Tensor, WithDType};
 
 use super::block::{BlockOp, Wanted};
 use super::residual::{
@@ -99,6 +99,8 @@ fn chain(
     Ok(x)
 }
 
+/// The trunk as one custom op on `(x, flat weights)`, or under FiLM on `(x, flat weights,
+/// film)` with `film` every block's `(B, 2C)` FiLM rows, flattened and concatenated.
 #[derive(Debug)]
 struct TrunkOp {
     blocks: Vec<BlockOp>,
@@ -262,61 +264,4 @@ impl TrunkOp {
     }
 }
 
-impl CustomOp2 for TrunkOp {
-    fn name(&self) -> &'static str {
-        TrunkOp::name(self)
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        self.cpu_fwd_all((s1, l1), (s2, l2), None)
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        res: &Tensor,
-        dy: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let (dx, dw, _) = self.bwd_all(x, w, None, res, dy)?;
-        Ok((dx, dw))
-    }
-}
-
-/// The trunk under FiLM: the third input is every block's `(B, 2C)` FiLM rows, flattened
-/// and concatenated.
-impl CustomOp3 for TrunkOp {
-    fn name(&self) -> &'static str {
-        TrunkOp::name(self)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        self.cpu_fwd_all((s1, l1), (s2, l2), Some((s3, l3)))
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        film: &Tensor,
-        res: &Tensor,
-        dy: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        self.bwd_all(x, w, Some(film), res, dy)
-    }
-}
+film_custom_ops!(TrunkOp);
