@@ -19,7 +19,7 @@ use mpn_nn::gemm::{matmul, Mat};
 pub(super) type Kept = (Tensor, Option<Tensor>);
 
 /// The whole residual block as one custom op on `(x, [W1 | b1] ⧺ [W2 | Ws | b2 + bs])`, or
-/// with FiLM on `(x, weights, film)`; see [`residual_block_film`].
+/// with FiLM on `(x, weights, film)`; see [`super::residual_block_film`].
 #[derive(Debug)]
 pub(super) struct BlockOp {
     /// conv1 on `x`: 3×3, stride 2, padding 1.
@@ -70,6 +70,34 @@ impl BlockOp {
         let cf = self.front_channels();
         let part = |channels| Im2ColGeometry { channels, ..*g };
         (part(cf), part(g.channels - cf))
+    }
+
+    /// The batch size of an input `x` of shape `shape`, or an error if it does not fit.
+    pub(super) fn batch(&self, shape: &Shape) -> candle_core::Result<usize> {
+        self.split(&self.g1).1.batch(shape)
+    }
+
+    /// The output shape `(B, C, H', W')` for `b` images.
+    pub(super) fn out_shape(&self, b: usize) -> Shape {
+        Shape::from((b, self.c, self.g1.out_h(), self.g1.out_w()))
+    }
+
+    /// Length of the flat weights `[W1 | b1] ⧺ [W2 | Ws | b2 + bs]`.
+    pub(super) fn weights_len(&self) -> usize {
+        self.c * (self.k1() + self.k2())
+    }
+
+    /// `f` of the front's values (`None` without a front), borrowed from its storage.
+    pub(super) fn with_front<T: Float, R>(
+        &self,
+        f: impl FnOnce(Option<&[T]>) -> candle_core::Result<R>,
+    ) -> candle_core::Result<R> {
+        let guard = self.front.as_ref().map(Tensor::storage_and_layout);
+        let front = guard
+            .as_ref()
+            .map(|g| slices_of::<T>(std::slice::from_ref(g)))
+            .transpose()?;
+        f(front.map(|v| v[0]))
     }
 
     /// The stacked columns of `[front ⧺ x]` on geometry `g`, after those of `before`:
@@ -163,8 +191,8 @@ impl BlockOp {
             })?;
         }
         if self.keep {
-            let shape = (b, c, self.g1.out_h(), self.g1.out_w());
-            let h = Tensor::from_vec(h, shape, &dev)?;
+            let shape = self.out_shape(b);
+            let h = Tensor::from_vec(h, shape.clone(), &dev)?;
             let pre = match film {
                 Some(_) => Some(Tensor::from_vec(pre, shape, &dev)?),
                 None => None,
@@ -359,19 +387,16 @@ impl BlockOp {
         (s2, l2): (&CpuStorage, &Layout),
         film: Option<(&CpuStorage, &Layout)>,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let b = self.split(&self.g1).1.batch(l1.shape())?;
-        let shape = Shape::from((b, self.c, self.g1.out_h(), self.g1.out_w()));
+        let b = self.batch(l1.shape())?;
         let name = BlockOp::name(self);
-        let front = self.front.as_ref().map(Tensor::storage_and_layout);
         let out = with_float!(name, s1.dtype(), T => {
             let x = contiguous::<T>(s1, l1, name)?;
             let w = contiguous::<T>(s2, l2, name)?;
             let f = film.map(|(s, l)| contiguous::<T>(s, l, name)).transpose()?;
-            let front = front.as_ref().map(|g| slices_of::<T>(std::slice::from_ref(g)));
-            let front = front.transpose()?.map(|v| v[0]);
-            T::to_cpu_storage_owned(self.fwd((front, x), b, w, f)?)
+            let out = self.with_front(|front| self.fwd((front, x), b, w, f))?;
+            T::to_cpu_storage_owned(out)
         });
-        Ok((out, shape))
+        Ok((out, self.out_shape(b)))
     }
 }
 

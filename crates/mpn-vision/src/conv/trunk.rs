@@ -14,7 +14,7 @@ use super::residual::{
     check_front, checked, prepared, reads_in_place, residual_block_film,
     residual_block_film_stacked,
 };
-use super::{contiguous, runs_custom_ops, slices_of, BlockWeights, Float};
+use super::{contiguous, runs_custom_ops, BlockWeights, Float};
 
 /// One block of a [`residual_trunk`]: its weights and, under FiLM, its `(B, 2C)` rows
 /// `[γ | β]`.
@@ -116,15 +116,9 @@ impl TrunkOp {
         "mpn-residual-trunk"
     }
 
-    /// Block `i`'s output shape for a batch of `b`.
-    fn out_shape(&self, i: usize, b: usize) -> Shape {
-        let op = &self.blocks[i];
-        Shape::from((b, op.c, op.g1.out_h(), op.g1.out_w()))
-    }
-
     /// `(start, len)` of block `i`'s flat weights and of its flat FiLM input for `b` images.
     fn spans(&self, i: usize, b: usize) -> ((usize, usize), (usize, usize)) {
-        let weights = |op: &BlockOp| op.c * (op.k1() + op.k2());
+        let weights = BlockOp::weights_len;
         let films = |op: &BlockOp| b * 2 * op.c;
         let w0 = self.blocks[..i].iter().map(weights).sum();
         let f0 = self.blocks[..i].iter().map(films).sum();
@@ -139,22 +133,14 @@ impl TrunkOp {
         w: &[T],
         film: Option<&[T]>,
     ) -> candle_core::Result<Vec<T>> {
-        let front = self.blocks[0]
-            .front
-            .as_ref()
-            .map(Tensor::storage_and_layout);
-        let front = front
-            .as_ref()
-            .map(|g| slices_of::<T>(std::slice::from_ref(g)));
-        let front = front.transpose()?.map(|v| v[0]);
         let mut outputs: Vec<Vec<T>> = Vec::with_capacity(self.blocks.len());
         for (i, op) in self.blocks.iter().enumerate() {
             let ((w0, wn), (f0, fn_)) = self.spans(i, b);
-            let input = match i {
-                0 => (front, x),
-                _ => (None, &outputs[i - 1][..]),
+            let (w, film) = (&w[w0..w0 + wn], film.map(|f| &f[f0..f0 + fn_]));
+            let out = match i {
+                0 => op.with_front(|front| op.fwd((front, x), b, w, film))?,
+                _ => op.fwd((None, &outputs[i - 1][..]), b, w, film)?,
             };
-            let out = op.fwd(input, b, &w[w0..w0 + wn], film.map(|f| &f[f0..f0 + fn_]))?;
             if !self.keep && i > 0 {
                 outputs[i - 1] = Vec::new();
             }
@@ -166,7 +152,7 @@ impl TrunkOp {
             let kept = outputs
                 .into_iter()
                 .enumerate()
-                .map(|(i, o)| Tensor::from_vec(o, self.out_shape(i, b), &dev))
+                .map(|(i, o)| Tensor::from_vec(o, self.blocks[i].out_shape(b), &dev))
                 .collect::<candle_core::Result<Vec<_>>>()?;
             if let Ok(mut slot) = self.outputs.lock() {
                 *slot = Some(kept);
@@ -181,8 +167,9 @@ impl TrunkOp {
         (s2, l2): (&CpuStorage, &Layout),
         film: Option<(&CpuStorage, &Layout)>,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let first = &self.blocks[0];
-        let b = first.split(&first.g1).1.batch(l1.shape())?;
+        // Never empty: `residual_trunk` builds the op from at least one block.
+        let (first, last) = (&self.blocks[0], &self.blocks[self.blocks.len() - 1]);
+        let b = first.batch(l1.shape())?;
         let name = self.name();
         let out = with_float!(name, s1.dtype(), T => {
             let x = contiguous::<T>(s1, l1, name)?;
@@ -190,7 +177,7 @@ impl TrunkOp {
             let f = film.map(|(s, l)| contiguous::<T>(s, l, name)).transpose()?;
             T::to_cpu_storage_owned(self.fwd(x, b, w, f)?)
         });
-        Ok((out, self.out_shape(self.blocks.len() - 1, b)))
+        Ok((out, last.out_shape(b)))
     }
 
     /// The blocks' backward passes from the last to the first, each one's input gradient
