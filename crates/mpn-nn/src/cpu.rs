@@ -1,5 +1,6 @@
-//! Reading the f32 values of a CPU storage or tensor in place, for the custom ops (a
-//! `to_vec1` would copy the whole tensor first), and candle's own row sum.
+//! Reading the f32 values of a CPU storage or tensor in place, for the custom ops here and
+//! the optimizer's in-place passes (a `to_vec1` would copy the whole tensor first), and
+//! candle's own row sum.
 
 use candle_core::{CpuStorage, Layout, Shape, Storage, Tensor, WithDType};
 
@@ -21,15 +22,23 @@ pub fn candle_row_sum<T: WithDType>(row: &[T]) -> T {
 }
 
 /// The contiguous f32 values of a CPU storage with layout `l`, or an error naming `op`.
-pub(crate) fn values<'a>(
-    s: &'a CpuStorage,
+pub fn values<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> candle_core::Result<&'a [f32]> {
+    let (CpuStorage::F32(v), Some((a, b))) = (s, l.contiguous_offsets()) else {
+        candle_core::bail!("{op}: expects a contiguous f32 CPU tensor")
+    };
+    Ok(&v[a..b])
+}
+
+/// [`values`], mutable: for the in-place ops (the optimizer's passes).
+pub fn values_mut<'a>(
+    s: &'a mut CpuStorage,
     l: &Layout,
     op: &str,
-) -> candle_core::Result<&'a [f32]> {
-    let Some((a, b)) = l.contiguous_offsets() else {
-        candle_core::bail!("{op}: expects a contiguous CPU tensor")
+) -> candle_core::Result<&'a mut [f32]> {
+    let (CpuStorage::F32(v), Some((a, b))) = (s, l.contiguous_offsets()) else {
+        candle_core::bail!("{op}: expects a contiguous f32 CPU tensor")
     };
-    Ok(&s.as_slice::<f32>()?[a..b])
+    Ok(&mut v[a..b])
 }
 
 /// `f` of the contiguous f32 values of the CPU tensor `t` (made contiguous first if it is

@@ -17,7 +17,7 @@
 //! [`spatial_soft_argmax`], the image encoder's pooling, with its own backward pass too, as
 //! [`relu_max`] is for the sentence encoder's n-gram banks.
 
-mod cpu;
+pub mod cpu;
 mod dropout;
 mod error;
 pub mod gemm;

@@ -7,22 +7,7 @@
 //! same bits.
 
 use candle_core::{bail, CpuStorage, DType, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var};
-
-/// The contiguous f32 values of a storage, or an error naming the op.
-fn values<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<&'a [f32]> {
-    let (CpuStorage::F32(v), Some((a, b))) = (s, l.contiguous_offsets()) else {
-        bail!("{op}: expects contiguous f32 tensors")
-    };
-    Ok(&v[a..b])
-}
-
-/// The same, mutable.
-fn values_mut<'a>(s: &'a mut CpuStorage, l: &Layout, op: &str) -> Result<&'a mut [f32]> {
-    let (CpuStorage::F32(v), Some((a, b))) = (s, l.contiguous_offsets()) else {
-        bail!("{op}: expects contiguous f32 tensors")
-    };
-    Ok(&mut v[a..b])
-}
+use mpn_nn::cpu::{values, values_mut};
 
 /// Elements per piece of a pass on candle's pool: a large parameter (the sentence map's)
 /// is updated by both threads, element by element as before, so with the same bits.
