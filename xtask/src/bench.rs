@@ -11,11 +11,12 @@
 //! DMP loss against its two matrix products alone, interleaved) and `train_vs_matmul`
 //! (`train_step_gflops / matmul_gflops`).
 
+use mpn_nn::SeededNormal;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mpn_data::{generate_episode, DataPreset, NoProgress};
 use mpn_dmp::{Dmp, DmpConfig, DmpParams};
@@ -140,6 +141,8 @@ fn model_flops(cfg: &RunConfig, b: usize) -> f64 {
 
 /// Runs `bench`.
 pub fn run(a: Args) -> Result<()> {
+    // Every input is drawn from one seeded stream, so each run times the same numbers.
+    let mut normal = SeededNormal::new(0);
     let dev = a.device.open()?;
     let threads = rayon::current_num_threads();
     let root = workspace_root();
@@ -153,9 +156,9 @@ pub fn run(a: Args) -> Result<()> {
     gemm::set_threading_threshold(gemm::DEFAULT_THREADING_THRESHOLD);
     let mut dmp = Dmp::new(DmpConfig::new(7, 25, 400, 1.0 / 400.0), &dev, DType::F32)?;
     dmp.set_check_finite(false);
-    let y0 = Var::randn(0f32, 1.0, (256, 7), &dev)?;
-    let g = Var::randn(0f32, 1.0, (256, 7), &dev)?;
-    let wts = Var::randn(0f32, 100.0, (256, 7, 25), &dev)?;
+    let y0 = normal.var(0f32, 1.0, (256, 7), &dev)?;
+    let g = normal.var(0f32, 1.0, (256, 7), &dev)?;
+    let wts = normal.var(0f32, 100.0, (256, 7, 25), &dev)?;
     let p = DmpParams::new(
         y0.as_tensor().clone(),
         g.as_tensor().clone(),
@@ -214,12 +217,13 @@ pub fn run(a: Args) -> Result<()> {
         language.embeddings()?.to_device(&dev)?,
         VarBuilder::from_varmap(&vm, DType::F32, &dev),
     )?;
+    mpn_nn::seed_init(&vm, cfg.train.seed)?;
     let b = cfg.train.batch_size;
     let (h, w) = (cfg.model.vision.image_height, cfg.model.vision.image_width);
-    let demo = Tensor::randn(0f32, 1.0, (b, cfg.model.dmp.steps, DOFS), &dev)?;
+    let demo = normal.randn(0f32, 1.0, (b, cfg.model.dmp.steps, DOFS), &dev)?;
     let batch = Batch {
         input: MpnInput {
-            images: Tensor::randn(0f32, 1.0, (b, 3, h, w), &dev)?,
+            images: normal.randn(0f32, 1.0, (b, 3, h, w), &dev)?,
             tokens: Tensor::ones((b, cfg.model.language.sentence_len), DType::U32, &dev)?,
             start: demo.narrow(1, 0, 1)?.squeeze(1)?.contiguous()?,
         },
@@ -242,7 +246,7 @@ pub fn run(a: Args) -> Result<()> {
     let train_step_gflops = 3.0 * model_flops(&cfg, b) / (step_ms / 1e3) / 1e9;
 
     // Reference matmul, on every core (what a matmul reaches on this machine).
-    let m = Tensor::randn(0f32, 1.0, (1024, 1024), &dev)?;
+    let m = normal.randn(0f32, 1.0, (1024, 1024), &dev)?;
     gemm::set_threading_threshold(gemm::DEFAULT_THREADING_THRESHOLD);
     let mm_ms = median_ms(&dev, a.runs, || Ok(m.matmul(&m).map(|_| ())?));
     gemm::set_threading_threshold(threshold);

@@ -173,16 +173,18 @@ unsafe fn product<T: WithDType>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::{Device, Tensor};
+    use crate::SeededNormal;
+    use candle_core::Device;
 
     #[test]
     fn products_equal_candles_matmul_bit_for_bit() -> Result<()> {
+        let mut normal = SeededNormal::new(1);
         // The ops' shapes: (C, K) · (K, bc·N), the transposed forms of the backward pass,
         // a reduction long enough to be blocked, and a destination with a wider row stride.
         let dev = Device::Cpu;
         for &(m, k, n) in &[(16, 37, 2304), (64, 609, 300), (7, 1100, 33), (1, 5, 1)] {
-            let a = Tensor::randn(0f32, 1., (m, k), &dev)?;
-            let b = Tensor::randn(0f32, 1., (k, n), &dev)?;
+            let a = normal.randn(0f32, 1., (m, k), &dev)?;
+            let b = normal.randn(0f32, 1., (k, n), &dev)?;
             let want = a.matmul(&b)?.flatten_all()?.to_vec1::<f32>()?;
             let (av, bv) = (a.flatten_all()?.to_vec1()?, b.flatten_all()?.to_vec1()?);
             let got = matmul(Mat::rows(&av, m, k, k), Mat::rows(&bv, k, n, n))?;

@@ -15,24 +15,29 @@
 //! the single-threaded products on strided slices these ops call; and
 //! [`softmax_last_dim`], candle's softmax values with the softmax's own backward pass, and
 //! [`spatial_soft_argmax`], the image encoder's pooling, with its own backward pass too, as
-//! [`relu_max`] is for the sentence encoder's n-gram banks.
+//! [`relu_max`] is for the sentence encoder's n-gram banks. [`SeededNormal`] gives tests and
+//! benches `Tensor::randn`'s inputs from a seeded stream, and [`seed_init`] a VarMap's weights.
 
 pub mod cpu;
 mod dropout;
 mod error;
 pub mod gemm;
 mod linear;
+mod normal;
 pub mod pool;
 mod relu_max;
 mod soft_argmax;
 mod softmax;
 mod tanh;
+pub mod vars;
 
 pub use cpu::candle_row_sum;
 pub use dropout::{DropoutRng, SeededDropout};
 pub use error::{Error, Result};
 pub use linear::{linear, Linear};
+pub use normal::SeededNormal;
 pub use relu_max::relu_max;
 pub use soft_argmax::spatial_soft_argmax;
 pub use softmax::softmax_last_dim;
 pub use tanh::tanh;
+pub use vars::{named_vars, seed_init};

@@ -233,12 +233,14 @@ impl Module for Linear {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::{Device, Var};
+    use crate::SeededNormal;
+    use candle_core::Device;
 
     use crate::cpu::bits;
 
     #[test]
     fn linear_equals_candles_linear_bit_for_bit() -> candle_core::Result<()> {
+        let mut normal = SeededNormal::new(2);
         let dev = Device::Cpu;
         // Small layers (one thread) and the network's large ones (the sentence map, the
         // heads at the outlier-exposure batch): values and all three gradients.
@@ -253,14 +255,15 @@ mod tests {
             let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
             let ours = Linear::new(i, o, vb.pp("l"))?;
             let bias = vm.get(o, "l.bias", candle_nn::Init::Const(0.), DType::F32, &dev)?;
+            crate::seed_init(&vm, 2)?;
             let theirs = candle_nn::Linear::new(ours.weight().clone(), Some(bias.clone()));
             // The same weight names as candle's `linear`.
             let names: Vec<String> = vm.data().lock().unwrap().keys().cloned().collect();
             assert!(names.contains(&"l.weight".into()) && names.contains(&"l.bias".into()));
-            let x = Var::randn(0f32, 1., (r, i), &dev)?;
+            let x = normal.var(0f32, 1., (r, i), &dev)?;
             let (a, t) = (ours.forward(&x)?, theirs.forward(&x)?);
             assert_eq!(bits(&a), bits(&t), "forward ({r}, {i} → {o})");
-            let m = Tensor::randn(0f32, 1., (r, o), &dev)?;
+            let m = normal.randn(0f32, 1., (r, o), &dev)?;
             let ga = (&a * &m)?.sum_all()?.backward()?;
             let gt = (&t * &m)?.sum_all()?.backward()?;
             for (name, v) in [
@@ -272,20 +275,20 @@ mod tests {
                 assert_eq!(bits(ga), bits(gt), "grad of {name} ({r}, {i} → {o})");
             }
             // 3-D inputs take candle's own forward.
-            let x3 = Tensor::randn(0f32, 1., (2, r, i), &dev)?;
+            let x3 = normal.randn(0f32, 1., (2, r, i), &dev)?;
             assert_eq!(bits(&ours.forward(&x3)?), bits(&theirs.forward(&x3)?));
         }
         // A constant input (the n-gram banks' windows: many rows, a long reduction for
         // dW, split over the threads by rows of W) gets no gradient; the weights get
         // candle's.
         for (r, i, o) in [(1024, 248, 32), (993, 62, 32)] {
-            let w = Var::randn(0f32, 0.1, (o, i), &dev)?;
-            let b = Var::randn(0f32, 0.1, o, &dev)?;
-            let x = Tensor::randn(0f32, 1., (r, i), &dev)?;
+            let w = normal.var(0f32, 0.1, (o, i), &dev)?;
+            let b = normal.var(0f32, 0.1, o, &dev)?;
+            let x = normal.randn(0f32, 1., (r, i), &dev)?;
             let theirs = x.matmul(&w.t()?)?.broadcast_add(&b)?;
             let (a, t) = (linear(&x, &w, &b)?, theirs);
             assert_eq!(bits(&a), bits(&t), "forward ({r}, {i} → {o})");
-            let m = Tensor::randn(0f32, 1., (r, o), &dev)?;
+            let m = normal.randn(0f32, 1., (r, o), &dev)?;
             let ga = (&a * &m)?.sum_all()?.backward()?;
             let gt = (&t * &m)?.sum_all()?.backward()?;
             assert!(ga.get(&x).is_none());
@@ -308,7 +311,8 @@ mod tests {
         // A constant input gets no gradient, the weights still do.
         let vm = candle_nn::VarMap::new();
         let l = Linear::new(4, 3, VarBuilder::from_varmap(&vm, DType::F32, &dev).pp("l"))?;
-        let x = Tensor::randn(0f32, 1., (2, 4), &dev)?;
+        crate::seed_init(&vm, 3)?;
+        let x = normal.randn(0f32, 1., (2, 4), &dev)?;
         let g = l.forward(&x)?.sum_all()?.backward()?;
         assert!(g.get(&x).is_none() && g.get(l.weight()).is_some());
         Ok(())

@@ -97,17 +97,19 @@ impl CustomOp1 for ReluMax {
 mod tests {
     use super::*;
     use crate::cpu::bits;
+    use crate::SeededNormal;
 
     #[test]
     fn values_and_gradient_are_candles_bit_for_bit() -> candle_core::Result<()> {
+        let mut normal = SeededNormal::new(3);
         let dev = candle_core::Device::Cpu;
         for (b, t, f) in [(32usize, 29usize, 32usize), (3, 1, 5), (2, 7, 1)] {
             // Rounded to quarters so that ties (and exact zeros) occur, with negative rows
             // where every position's ReLU is 0 and all of them share the maximum.
-            let y = (Tensor::randn(0f32, 1.0, (b, t, f), &dev)? * 4.0)?.round()?;
+            let y = (normal.randn(0f32, 1.0, (b, t, f), &dev)? * 4.0)?.round()?;
             let y = (y / 4.0)?;
             let y = candle_core::Var::from_tensor(&y)?;
-            let r = Tensor::randn(0f32, 1.0, (b, f), &dev)?;
+            let r = normal.randn(0f32, 1.0, (b, f), &dev)?;
             let ours = relu_max(&y)?;
             let theirs = y.relu()?.max(1)?;
             assert_eq!(ours.dims(), &[b, f]);
@@ -126,8 +128,9 @@ mod tests {
 
     #[test]
     fn other_dtypes_take_candles_pair_and_bad_shapes_are_errors() -> candle_core::Result<()> {
+        let mut normal = SeededNormal::new(4);
         let dev = candle_core::Device::Cpu;
-        let y = Tensor::randn(0f64, 1.0, (2, 3, 4), &dev)?;
+        let y = normal.randn(0f64, 1.0, (2, 3, 4), &dev)?;
         let a = relu_max(&y)?.to_vec2::<f64>()?;
         let b = y.relu()?.max(1)?.to_vec2::<f64>()?;
         assert_eq!(a, b);

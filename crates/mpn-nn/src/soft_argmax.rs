@@ -142,17 +142,19 @@ impl CustomOp3 for SoftArgmaxGrad {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::{Device, Var};
+    use crate::SeededNormal;
+    use candle_core::Device;
 
     use crate::cpu::bits;
 
     #[test]
     fn values_are_the_compositions_and_the_gradient_agrees_with_candles() -> candle_core::Result<()>
     {
+        let mut normal = SeededNormal::new(5);
         let dev = Device::Cpu;
         // The paper's last feature map (several pieces), a non-square one, a single pixel.
         for (b, c, h, w, scale) in [(32, 64, 12, 12, 3.0), (3, 5, 4, 7, 1.0), (2, 3, 1, 1, 1.0)] {
-            let x = Var::randn(0f32, scale, (b, c, h, w), &dev)?;
+            let x = normal.var(0f32, scale, (b, c, h, w), &dev)?;
             let ours = spatial_soft_argmax(&x)?;
             // Reference: candle's own ops all the way (its softmax included).
             let flat = x.reshape((b, c, h * w))?;
@@ -167,7 +169,7 @@ mod tests {
                 .reshape((b, 2 * c))?;
             let theirs = Tensor::cat(&[xy, flat.mean(2)?], 1)?;
             assert_eq!(bits(&ours), bits(&theirs), "values ({b}, {c}, {h}, {w})");
-            let r = Tensor::randn(0f32, 1., (b, 3 * c), &dev)?;
+            let r = normal.randn(0f32, 1., (b, 3 * c), &dev)?;
             let ga = (&ours * &r)?.sum_all()?.backward()?;
             let gb = (&theirs * &r)?.sum_all()?.backward()?;
             let (a, t) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());

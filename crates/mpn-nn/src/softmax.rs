@@ -122,18 +122,20 @@ fn softmax_rows(x: &[f32], n: usize) -> candle_core::Result<Vec<f32>> {
 mod tests {
     use super::*;
     use crate::cpu::bits;
-    use candle_core::{Device, Var};
+    use crate::SeededNormal;
+    use candle_core::Device;
 
     #[test]
     fn values_are_candles_and_the_gradient_is_the_jacobians() -> candle_core::Result<()> {
+        let mut normal = SeededNormal::new(6);
         let dev = Device::Cpu;
         // Rows of several pieces, a single column, and values far from zero.
         for (rows, n, scale) in [(3, 5, 1.0), (2048, 144, 4.0), (7, 1, 1.0), (600, 9, 60.0)] {
-            let x = Var::randn(0f32, scale, (rows, n), &dev)?;
+            let x = normal.var(0f32, scale, (rows, n), &dev)?;
             let ours = softmax_last_dim(&x)?;
             let theirs = candle_nn::ops::softmax(&x, D::Minus1)?;
             assert_eq!(bits(&ours), bits(&theirs), "values ({rows}, {n})");
-            let w = Tensor::randn(0f32, 1., (rows, n), &dev)?;
+            let w = normal.randn(0f32, 1., (rows, n), &dev)?;
             let ga = (&ours * &w)?.sum_all()?.backward()?;
             let gb = (&theirs * &w)?.sum_all()?.backward()?;
             let (a, b) = (ga.get(&x).unwrap(), gb.get(&x).unwrap());
@@ -145,7 +147,7 @@ mod tests {
             );
         }
         // Without a tracked input the values are candle's and no op is added.
-        let x = Tensor::randn(0f32, 1., (4, 6), &dev)?;
+        let x = normal.randn(0f32, 1., (4, 6), &dev)?;
         let (a, b) = (
             softmax_last_dim(&x)?,
             candle_nn::ops::softmax(&x, D::Minus1)?,

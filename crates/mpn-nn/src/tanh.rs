@@ -228,6 +228,7 @@ pub fn tanh(x: &Tensor) -> candle_core::Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::SeededNormal;
 
     /// Inputs from every binade of both signs (a few mantissas each), the range limits of
     /// fdlibm's branches and their neighbours, zeros, infinities and NaN.
@@ -335,11 +336,12 @@ mod tests {
 
     #[test]
     fn op_equals_candles_tanh_values_and_gradients() -> candle_core::Result<()> {
+        let mut normal = SeededNormal::new(7);
         let dev = candle_core::Device::Cpu;
         // Large enough for several pieces on the pool, plus a small one.
         for n in [7usize, 3 * PIECE + 5] {
-            let x = candle_core::Var::randn(0f32, 2.0, n, &dev)?;
-            let r = Tensor::randn(0f32, 1.0, n, &dev)?;
+            let x = normal.var(0f32, 2.0, n, &dev)?;
+            let r = normal.randn(0f32, 1.0, n, &dev)?;
             let ours = tanh(&x)?;
             let theirs = x.tanh()?;
             let same = |a: &Tensor, b: &Tensor| -> candle_core::Result<bool> {
@@ -356,7 +358,7 @@ mod tests {
                 assert!(same(ga, gb)?, "gradients, n = {n}");
             }
             // A strided input is made contiguous first; f64 takes candle's own.
-            let m = Tensor::randn(0f32, 1.0, (3, 5), &dev)?;
+            let m = normal.randn(0f32, 1.0, (3, 5), &dev)?;
             let (a, b) = (tanh(&m.t()?)?, m.t()?.tanh()?);
             assert_eq!(a.dims(), &[5, 3]);
             let d = (a - b)?.abs()?.max_all()?.to_scalar::<f32>()?;

@@ -14,13 +14,11 @@
 //! Every file is written to a temporary sibling and renamed, so a killed run leaves each
 //! file either absent, the previous complete version, or the new complete version.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::{Result, TrainError};
@@ -113,13 +111,7 @@ pub(crate) fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
     Ok(mpn_data::atomic::write_atomic(path, text.as_bytes())?)
 }
 
-/// Sorted name → variable map of a VarMap.
-pub fn named_vars(vm: &VarMap) -> BTreeMap<String, Var> {
-    vm.data()
-        .lock()
-        .map(|d| d.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
-        .unwrap_or_default()
-}
+pub use mpn_nn::vars::{named_vars, seed_init};
 
 /// Saves the VarMap's weights atomically.
 pub fn save_weights(vm: &VarMap, path: &Path) -> Result<()> {
@@ -189,24 +181,4 @@ pub fn load_tensors(path: &Path, device: &candle_core::Device) -> Result<HashMap
     let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
     candle_core::safetensors::load_buffer(&bytes, device)
         .map_err(|e| TrainError::corrupt(path, format!("not a valid safetensors file: {e}")))
-}
-
-/// Re-initializes every variable from a seeded RNG (candle's own initializers draw from a
-/// global RNG): weights ~ U(−1/√fan_in, 1/√fan_in) like candle's defaults, biases 0.
-pub(crate) fn seed_init(vm: &VarMap, seed: u64) -> Result<()> {
-    use rand::Rng;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    for (name, var) in named_vars(vm) {
-        let dims = var.dims().to_vec();
-        let n: usize = dims.iter().product();
-        let values: Vec<f32> = if name.ends_with("bias") || dims.len() < 2 {
-            vec![0.0; n]
-        } else {
-            let fan_in: usize = dims[1..].iter().product();
-            let bound = 1.0 / (fan_in.max(1) as f32).sqrt();
-            (0..n).map(|_| rng.random_range(-bound..bound)).collect()
-        };
-        var.set(&Tensor::from_vec(values, dims.as_slice(), var.device())?.to_dtype(var.dtype())?)?;
-    }
-    Ok(())
 }

@@ -94,6 +94,7 @@ fn encoder_step(c: &mut Criterion) {
         let enc =
             ResidualEncoder::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
                 .unwrap();
+        mpn_nn::seed_init(&vm, 3).unwrap();
         let img = seeded(&[BATCH, 3, hw, hw], 1, 1.0);
         let s = seeded(&[BATCH, cfg.sentence_dim], 2, 1.0);
         let rng = DropoutRng::new(0);

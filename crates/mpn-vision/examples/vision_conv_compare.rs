@@ -2,7 +2,8 @@
 //! 64×64 input), best of N runs: `cargo run --release -p mpn-vision --example
 //! vision_conv_compare`. Set `RAYON_NUM_THREADS`. (`benches/conv.rs` is the criterion version.)
 
-use candle_core::{Device, Tensor, Var};
+use candle_core::{Device, Var};
+use mpn_nn::SeededNormal;
 use mpn_vision::conv::{conv2d, Im2ColGeometry};
 use std::time::Instant;
 
@@ -18,6 +19,7 @@ fn best_ms(n: usize, mut f: impl FnMut() -> candle_core::Result<()>) -> candle_c
 }
 
 fn main() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(32);
     let dev = Device::Cpu;
     println!("shape (C_in→C_out, H×W, stride) | fwd candle / ours ms | fwd+bwd candle / ours ms | ours GFLOP/s fwd, fwd+bwd");
     for (c_in, hw, c_out, s) in [
@@ -37,8 +39,8 @@ fn main() -> candle_core::Result<()> {
             padding: 1,
         };
         let fl = g.flops(32, c_out);
-        let x = Var::from_tensor(&Tensor::randn(0f32, 1., (32, c_in, hw, hw), &dev)?)?;
-        let w = Var::from_tensor(&Tensor::randn(0f32, 0.2, (c_out, c_in, 3, 3), &dev)?)?;
+        let x = Var::from_tensor(&normal.randn(0f32, 1., (32, c_in, hw, hw), &dev)?)?;
+        let w = Var::from_tensor(&normal.randn(0f32, 0.2, (c_out, c_in, 3, 3), &dev)?)?;
         let cf = best_ms(5, || x.conv2d(&w, 1, s, 1, 1).map(|_| ()))?;
         let of = best_ms(20, || conv2d(&x, &w, s, 1).map(|_| ()))?;
         let cb = best_ms(3, || {

@@ -2,9 +2,10 @@
 //! plus a 1024² matmul for reference: `cargo run --release -p mpn-vision --example
 //! vision_encoder_step [SIZE…]` (default sizes 64 and 96). Set `RAYON_NUM_THREADS`.
 
-use candle_core::{DType, Device, Tensor};
+use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
 use mpn_nn::DropoutRng;
+use mpn_nn::SeededNormal;
 use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
 use std::time::Instant;
 
@@ -33,8 +34,9 @@ fn best_ms(n: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Resul
 }
 
 fn main() -> anyhow::Result<()> {
+    let mut normal = SeededNormal::new(33);
     let dev = Device::Cpu;
-    let a = Tensor::randn(0f32, 1., (1024, 1024), &dev)?;
+    let a = normal.randn(0f32, 1., (1024, 1024), &dev)?;
     let mm = best_ms(20, || Ok(a.matmul(&a).map(|_| ())?))?;
     let mm_gf = 2.0 * 1024f64.powi(3) / mm / 1e6;
     println!("matmul 1024²: {mm:.2} ms = {mm_gf:.0} GFLOP/s");
@@ -52,8 +54,9 @@ fn main() -> anyhow::Result<()> {
         (cfg.image_height, cfg.image_width) = (hw, hw);
         let vm = VarMap::new();
         let enc = ResidualEncoder::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
-        let img = Tensor::randn(0f32, 1., (32, 3, hw, hw), &dev)?;
-        let s = Tensor::randn(0f32, 1., (32, cfg.sentence_dim), &dev)?;
+        mpn_nn::seed_init(&vm, 3)?;
+        let img = normal.randn(0f32, 1., (32, 3, hw, hw), &dev)?;
+        let s = normal.randn(0f32, 1., (32, cfg.sentence_dim), &dev)?;
         let rng = DropoutRng::new(0);
         let fwd = best_ms(12, || Ok(enc.encode_t(&img, &s, None).map(|_| ())?))?;
         let step = best_ms(12, || {

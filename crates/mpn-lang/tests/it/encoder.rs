@@ -19,6 +19,7 @@ fn build(cfg: &NgramCnnConfig) -> (VarMap, NgramCnn) {
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
     let emb = tokenizer().embedding_matrix(glove(), &Device::Cpu).unwrap();
     let enc = NgramCnn::new(cfg, emb, vb).unwrap();
+    mpn_nn::seed_init(&vm, 1).unwrap();
     (vm, enc)
 }
 

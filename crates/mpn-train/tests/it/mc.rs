@@ -1,9 +1,11 @@
 //! MC-dropout sampling: batched passes equal passes over the stacked input.
 
 use crate::train::config;
+use mpn_nn::SeededNormal;
 
 #[test]
 fn stacked_mc_passes_equal_passes_over_the_stacked_input() {
+    let mut normal = SeededNormal::new(31);
     // `goal_stacked_t` runs the sentence encoder once per observation when it has no
     // dropout; with the same dropout streams it must give the goals of `goal_t` on the
     // stacked input, with and without sentence-encoder dropout.
@@ -17,13 +19,14 @@ fn stacked_mc_passes_equal_passes_over_the_stacked_input() {
         let vm = VarMap::new();
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
         let (vocab, l_w) = (12, cfg.language.embedding_dim);
-        let emb = Tensor::randn(0f32, 1., (vocab, l_w), &dev).unwrap();
+        let emb = normal.randn(0f32, 1., (vocab, l_w), &dev).unwrap();
         let mpn = Mpn::new(&cfg, emb, vb).unwrap();
+        mpn_nn::seed_init(&vm, 4).unwrap();
         let (b, h, w) = (3, cfg.vision.image_height, cfg.vision.image_width);
         let l_s = cfg.language.sentence_len;
         let ids: Vec<u32> = (0..b * l_s).map(|i| (i * 7 % vocab) as u32).collect();
         let input = MpnInput {
-            images: Tensor::randn(0f32, 1., (b, 3, h, w), &dev).unwrap(),
+            images: normal.randn(0f32, 1., (b, 3, h, w), &dev).unwrap(),
             tokens: Tensor::from_vec(ids, (b, l_s), &dev).unwrap(),
             start: Tensor::zeros((b, 7), DType::F32, &dev).unwrap(),
         };

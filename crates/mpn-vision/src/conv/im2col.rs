@@ -353,6 +353,7 @@ impl CustomOp1 for Col2Im {
 mod tests {
     use super::*;
     use candle_core::Device;
+    use mpn_nn::SeededNormal;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -525,6 +526,7 @@ mod tests {
 
     #[test]
     fn col2im_is_the_adjoint_of_im2col() -> candle_core::Result<()> {
+        let mut normal = SeededNormal::new(20);
         // <im2col(x), c> == <x, col2im(c)> for random x, c.
         let dev = Device::Cpu;
         let g = Im2ColGeometry {
@@ -536,8 +538,8 @@ mod tests {
             stride: 2,
             padding: 1,
         };
-        let x = Tensor::randn(0f64, 1., (2, 3, 5, 7), &dev)?;
-        let c = Tensor::randn(0f64, 1., (g.rows(), 2 * g.out_h() * g.out_w()), &dev)?;
+        let x = normal.randn(0f64, 1., (2, 3, 5, 7), &dev)?;
+        let c = normal.randn(0f64, 1., (g.rows(), 2 * g.out_h() * g.out_w()), &dev)?;
         let lhs = (x.apply_op1(Im2Col(g))? * &c)?
             .sum_all()?
             .to_scalar::<f64>()?;

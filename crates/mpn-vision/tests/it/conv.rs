@@ -2,6 +2,7 @@
 
 use crate::rel_diff;
 use candle_core::{DType, Device, Tensor, Var};
+use mpn_nn::SeededNormal;
 use mpn_vision::conv::{conv2d, conv2d_fused, ConvOptions};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -240,10 +241,11 @@ fn encoder_shapes_match_candle() -> candle_core::Result<()> {
 
 #[test]
 fn a_wrong_result_is_detected() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(23);
     // Guard against a vacuous comparison: a perturbed kernel must fail the tolerance.
     let dev = Device::Cpu;
-    let x = Tensor::randn(0f32, 1., (2, 3, 6, 6), &dev)?;
-    let w = Tensor::randn(0f32, 1., (4, 3, 3, 3), &dev)?;
+    let x = normal.randn(0f32, 1., (2, 3, 6, 6), &dev)?;
+    let w = normal.randn(0f32, 1., (4, 3, 3, 3), &dev)?;
     let w2 = (w.clone() + 1e-3)?;
     let d = rel_diff(&conv2d(&x, &w2, 1, 1)?, &x.conv2d(&w, 1, 1, 1, 1)?);
     assert!(d > 1e-5, "{d}");
@@ -252,10 +254,11 @@ fn a_wrong_result_is_detected() -> candle_core::Result<()> {
 
 #[test]
 fn gradient_only_where_needed() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(24);
     // A constant input gets no gradient, the weight still does.
     let dev = Device::Cpu;
-    let x = Tensor::randn(0f32, 1., (2, 3, 5, 5), &dev)?;
-    let w = Var::randn(0f32, 1., (4, 3, 3, 3), &dev)?;
+    let x = normal.randn(0f32, 1., (2, 3, 5, 5), &dev)?;
+    let w = normal.var(0f32, 1., (4, 3, 3, 3), &dev)?;
     let g = conv2d(&x, &w, 2, 1)?.sum_all()?.backward()?;
     assert!(g.get(&x).is_none());
     let reference = x.conv2d(&w, 1, 2, 1, 1)?.sum_all()?.backward()?;
@@ -280,6 +283,7 @@ fn bad_arguments_are_errors() {
 
 #[test]
 fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(25);
     // relu(conv3×3,s1,p1(h) + conv1×1,s2(x) + b): the residual block's second half.
     use mpn_vision::conv::{conv2d_sum, ConvInput};
     let dev = Device::Cpu;
@@ -289,11 +293,11 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
         (1, 2, 3, 2, true),
     ] {
         let oh = (hw - 1) / 2 + 1;
-        let x = Var::randn(0f64, 1., (b, c_in, hw, hw), &dev)?;
-        let h = Var::randn(0f64, 1., (b, c, oh, oh), &dev)?;
-        let w2 = Var::randn(0f64, 1., (c, c, 3, 3), &dev)?;
-        let ws = Var::randn(0f64, 1., (c, c_in, 1, 1), &dev)?;
-        let bias = Var::randn(0f64, 1., c, &dev)?;
+        let x = normal.var(0f64, 1., (b, c_in, hw, hw), &dev)?;
+        let h = normal.var(0f64, 1., (b, c, oh, oh), &dev)?;
+        let w2 = normal.var(0f64, 1., (c, c, 3, 3), &dev)?;
+        let ws = normal.var(0f64, 1., (c, c_in, 1, 1), &dev)?;
+        let bias = normal.var(0f64, 1., c, &dev)?;
         let inputs = [
             ConvInput {
                 x: &h,
@@ -315,7 +319,7 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
             reference = reference.relu()?;
         }
         assert!(rel_diff(&ours, &reference) < 1e-10);
-        let r = Tensor::randn(0f64, 1., ours.dims(), &dev)?;
+        let r = normal.randn(0f64, 1., ours.dims(), &dev)?;
         let ga = (&ours * &r)?.sum_all()?.backward()?;
         let gb = (&reference * &r)?.sum_all()?.backward()?;
         for (name, v) in [
@@ -353,14 +357,15 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
 
 #[test]
 fn cat_channels_matches_candle_cat() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(26);
     use mpn_vision::conv::cat_channels;
     let dev = Device::Cpu;
-    let img = Tensor::randn(0f32, 1., (3, 2, 4, 5), &dev)?;
-    let map = Var::randn(0f32, 1., (3, 1, 4, 5), &dev)?;
+    let img = normal.randn(0f32, 1., (3, 2, 4, 5), &dev)?;
+    let map = normal.var(0f32, 1., (3, 1, 4, 5), &dev)?;
     let ours = cat_channels(&img, &map)?;
     let theirs = Tensor::cat(&[&img, map.as_tensor()], 1)?;
     assert_eq!(rel_diff(&ours, &theirs), 0.0);
-    let r = Tensor::randn(0f32, 1., ours.dims(), &dev)?;
+    let r = normal.randn(0f32, 1., ours.dims(), &dev)?;
     let ga = (&ours * &r)?.sum_all()?.backward()?;
     let gb = (&theirs * &r)?.sum_all()?.backward()?;
     assert_eq!(rel_diff(ga.get(&map).unwrap(), gb.get(&map).unwrap()), 0.0);
@@ -370,16 +375,17 @@ fn cat_channels_matches_candle_cat() -> candle_core::Result<()> {
 
 #[test]
 fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(27);
     use mpn_vision::conv::{conv2d_sum, residual_block, BlockWeights, ConvInput};
     let dev = Device::Cpu;
     for (b, c_in, c, h, w) in [(5, 4, 6, 9, 8), (9, 3, 16, 16, 16), (1, 2, 3, 1, 2)] {
-        let x = Var::randn(0f64, 1., (b, c_in, h, w), &dev)?;
-        let w1 = Var::randn(0f64, 0.5, (c, c_in, 3, 3), &dev)?;
-        let b1 = Var::randn(0f64, 0.5, c, &dev)?;
-        let w2 = Var::randn(0f64, 0.5, (c, c, 3, 3), &dev)?;
-        let b2 = Var::randn(0f64, 0.5, c, &dev)?;
-        let ws = Var::randn(0f64, 0.5, (c, c_in, 1, 1), &dev)?;
-        let bs = Var::randn(0f64, 0.5, c, &dev)?;
+        let x = normal.var(0f64, 1., (b, c_in, h, w), &dev)?;
+        let w1 = normal.var(0f64, 0.5, (c, c_in, 3, 3), &dev)?;
+        let b1 = normal.var(0f64, 0.5, c, &dev)?;
+        let w2 = normal.var(0f64, 0.5, (c, c, 3, 3), &dev)?;
+        let b2 = normal.var(0f64, 0.5, c, &dev)?;
+        let ws = normal.var(0f64, 0.5, (c, c_in, 1, 1), &dev)?;
+        let bs = normal.var(0f64, 0.5, c, &dev)?;
         let wt = BlockWeights {
             w1: &w1,
             b1: &b1,
@@ -429,7 +435,7 @@ fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
         ];
         let composed = conv2d_sum(&inputs, Some(&(b2.as_tensor() + bs.as_tensor())?), true)?;
         assert!(rel_diff(&ours, &composed) < 1e-10);
-        let r = Tensor::randn(0f64, 1., ours.dims(), &dev)?;
+        let r = normal.randn(0f64, 1., ours.dims(), &dev)?;
         let ga = (&ours * &r)?.sum_all()?.backward()?;
         let gb = (&composed * &r)?.sum_all()?.backward()?;
         for (name, v) in [
@@ -456,14 +462,15 @@ fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
 
 #[test]
 fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(28);
     use mpn_vision::conv::{residual_block, residual_block_film};
     let dev = Device::Cpu;
     // The last case has enough images for several chunks per thread.
     for (b, c_in, c, h, w) in [(5, 4, 6, 9, 8), (1, 2, 3, 1, 2), (40, 4, 16, 24, 24)] {
-        let x = Var::randn(0f32, 1., (b, c_in, h, w), &dev)?;
+        let x = normal.var(0f32, 1., (b, c_in, h, w), &dev)?;
         let ws = block_vars(c_in, c, DType::F32, &dev)?;
         let wt = block_weights(std::array::from_fn(|i| ws[i].as_tensor()));
-        let film = Var::randn(0f32, 0.5, (b, 2 * c), &dev)?;
+        let film = normal.var(0f32, 0.5, (b, 2 * c), &dev)?;
         let ours = residual_block_film(&x, wt, Some(&film))?;
         // Reference: the block, then FiLM as candle's broadcast ops.
         let y = residual_block(&x, wt)?;
@@ -479,7 +486,7 @@ fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()>
             Some(&film.detach()),
         )?;
         assert_eq!(rel_diff(&ours, &plain), 0.0, "untracked forward");
-        let r = Tensor::randn(0f32, 1., ours.dims(), &dev)?;
+        let r = normal.randn(0f32, 1., ours.dims(), &dev)?;
         let ga = (&ours * &r)?.sum_all()?.backward()?;
         let gb = (&theirs * &r)?.sum_all()?.backward()?;
         for (name, v) in [("x", &x), ("film", &film)].into_iter().chain(
@@ -512,6 +519,7 @@ fn fused_film_block_equals_candles_film_bit_for_bit() -> candle_core::Result<()>
 
 #[test]
 fn a_block_on_a_constant_front_equals_the_block_on_the_stack() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(29);
     use mpn_vision::conv::{cat_channels, residual_block_film, residual_block_film_stacked};
     let dev = Device::Cpu;
     // The last case has enough images for several chunks per thread.
@@ -522,11 +530,11 @@ fn a_block_on_a_constant_front_equals_the_block_on_the_stack() -> candle_core::R
         (33, 3, 1, 8, 12, 12),
     ] {
         let c_in = c_f + c_x;
-        let front = Tensor::randn(0f64, 1., (b, c_f, h, w), &dev)?;
-        let x = Var::randn(0f64, 1., (b, c_x, h, w), &dev)?;
+        let front = normal.randn(0f64, 1., (b, c_f, h, w), &dev)?;
+        let x = normal.var(0f64, 1., (b, c_x, h, w), &dev)?;
         let ws = block_vars(c_in, c, DType::F64, &dev)?;
         let wt = block_weights(std::array::from_fn(|i| ws[i].as_tensor()));
-        let film = Var::randn(0f64, 0.5, (b, 2 * c), &dev)?;
+        let film = normal.var(0f64, 0.5, (b, 2 * c), &dev)?;
         let whole = residual_block_film(&cat_channels(&front, &x)?, wt, Some(&film))?;
         let part = residual_block_film_stacked(&front, &x, wt, Some(&film))?;
         let case = format!("({b}, {c_f} + {c_x}, {c}, {h}, {w})");
@@ -540,7 +548,7 @@ fn a_block_on_a_constant_front_equals_the_block_on_the_stack() -> candle_core::R
             Some(&film.detach()),
         )?;
         assert_eq!(rel_diff(&whole, &plain), 0.0, "untracked forward {case}");
-        let r = Tensor::randn(0f64, 1., whole.dims(), &dev)?;
+        let r = normal.randn(0f64, 1., whole.dims(), &dev)?;
         let ga = (&whole * &r)?.sum_all()?.backward()?;
         let gb = (&part * &r)?.sum_all()?.backward()?;
         for (name, v) in [("film", &film)].into_iter().chain(
@@ -605,6 +613,7 @@ pub(crate) fn block_vars(
     dtype: DType,
     dev: &Device,
 ) -> candle_core::Result<Vec<Var>> {
+    let mut normal = SeededNormal::new(30);
     [
         vec![c, c_in, 3, 3],
         vec![c],
@@ -614,7 +623,7 @@ pub(crate) fn block_vars(
         vec![c],
     ]
     .into_iter()
-    .map(|s| Var::from_tensor(&Tensor::randn(0f32, 0.5, s, dev)?.to_dtype(dtype)?))
+    .map(|s| Var::from_tensor(&normal.randn(0f32, 0.5, s, dev)?.to_dtype(dtype)?))
     .collect()
 }
 

@@ -3,6 +3,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mpn_nn::DropoutRng;
+use mpn_nn::SeededNormal;
 use mpn_vision::{
     normalize_batch_hwc_u8, Error, ImageEncoder, Normalization, Pooling, ResidualEncoder,
     ResidualEncoderConfig,
@@ -12,6 +13,7 @@ fn build(cfg: &ResidualEncoderConfig) -> (VarMap, ResidualEncoder) {
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
     let enc = ResidualEncoder::new(cfg, vb).unwrap();
+    mpn_nn::seed_init(&vm, 1).unwrap();
     (vm, enc)
 }
 
@@ -28,15 +30,17 @@ fn diff(x: &Tensor, y: &Tensor) -> f32 {
 }
 
 fn inputs(cfg: &ResidualEncoderConfig, b: usize) -> (Tensor, Tensor) {
+    let mut normal = SeededNormal::new(22);
     let dev = Device::Cpu;
-    let img = Tensor::randn(
-        0f32,
-        1.,
-        (b, cfg.image_channels, cfg.image_height, cfg.image_width),
-        &dev,
-    )
-    .unwrap();
-    let s = Tensor::randn(0f32, 1., (b, cfg.sentence_dim), &dev).unwrap();
+    let img = normal
+        .randn(
+            0f32,
+            1.,
+            (b, cfg.image_channels, cfg.image_height, cfg.image_width),
+            &dev,
+        )
+        .unwrap();
+    let s = normal.randn(0f32, 1., (b, cfg.sentence_dim), &dev).unwrap();
     (img, s)
 }
 

@@ -1,6 +1,7 @@
 //! `residual_trunk` against the chain of separate block ops it replaces.
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor};
+use mpn_nn::SeededNormal;
 use mpn_vision::conv::{
     residual_block_film, residual_block_film_stacked, residual_trunk, TrunkBlock,
 };
@@ -19,6 +20,7 @@ fn chained(front: &Tensor, x: &Tensor, blocks: &[TrunkBlock<'_>]) -> candle_core
 
 #[test]
 fn a_trunk_equals_its_blocks_chained() -> candle_core::Result<()> {
+    let mut normal = SeededNormal::new(21);
     let dev = Device::Cpu;
     // The last case has enough images for several chunks per thread in every block.
     for (b, c_f, c_x, widths, h, w) in [
@@ -28,13 +30,13 @@ fn a_trunk_equals_its_blocks_chained() -> candle_core::Result<()> {
         (40, 3, 1, vec![8, 16, 32], 24, 24),
     ] {
         let case = format!("({b}, {c_f} + {c_x}, {widths:?}, {h}, {w})");
-        let front = Tensor::randn(0f32, 1., (b, c_f, h, w), &dev)?;
-        let x = Var::randn(0f32, 1., (b, c_x, h, w), &dev)?;
+        let front = normal.randn(0f32, 1., (b, c_f, h, w), &dev)?;
+        let x = normal.var(0f32, 1., (b, c_x, h, w), &dev)?;
         let mut c_in = c_f + c_x;
         let (mut vars, mut films) = (Vec::new(), Vec::new());
         for &c in &widths {
             vars.push(block_vars(c_in, c, DType::F32, &dev)?);
-            films.push(Var::randn(0f32, 0.5, (b, 2 * c), &dev)?);
+            films.push(normal.var(0f32, 0.5, (b, 2 * c), &dev)?);
             c_in = c;
         }
         for filmed in [true, false] {
@@ -68,7 +70,7 @@ fn a_trunk_equals_its_blocks_chained() -> candle_core::Result<()> {
                 0.0,
                 "untracked {case}, FiLM {filmed}"
             );
-            let r = Tensor::randn(0f32, 1., ours.dims(), &dev)?;
+            let r = normal.randn(0f32, 1., ours.dims(), &dev)?;
             let ga = (&ours * &r)?.sum_all()?.backward()?;
             let gb = (&theirs * &r)?.sum_all()?.backward()?;
             let mut checked = 0;
