@@ -1,5 +1,6 @@
 //! Integration tests of `mpn-vision`.
 
+mod block;
 mod conv;
 mod encoder;
 mod trunk;

@@ -6,7 +6,7 @@ use mpn_vision::conv::{
     residual_block_film, residual_block_film_stacked, residual_trunk, TrunkBlock,
 };
 
-use super::conv::{block_vars, block_weights};
+use super::block::{block_vars, block_weights};
 use super::rel_diff;
 
 /// The blocks as separate ops (the reference).
@@ -35,7 +35,7 @@ fn a_trunk_equals_its_blocks_chained() -> candle_core::Result<()> {
         let mut c_in = c_f + c_x;
         let (mut vars, mut films) = (Vec::new(), Vec::new());
         for &c in &widths {
-            vars.push(block_vars(c_in, c, DType::F32, &dev)?);
+            vars.push(block_vars(&mut normal, c_in, c, DType::F32, &dev)?);
             films.push(normal.var(0f32, 0.5, (b, 2 * c), &dev)?);
             c_in = c;
         }
@@ -117,10 +117,11 @@ fn a_trunk_equals_its_blocks_chained() -> candle_core::Result<()> {
 #[test]
 fn a_trunk_names_the_block_input_that_does_not_fit() -> candle_core::Result<()> {
     let dev = Device::Cpu;
+    let mut normal = SeededNormal::new(2);
     let x = Tensor::zeros((2, 4, 8, 8), DType::F32, &dev)?;
-    let first = block_vars(4, 3, DType::F32, &dev)?;
+    let first = block_vars(&mut normal, 4, 3, DType::F32, &dev)?;
     // The second block expects 5 input channels, the first gives 3.
-    let second = block_vars(5, 6, DType::F32, &dev)?;
+    let second = block_vars(&mut normal, 5, 6, DType::F32, &dev)?;
     let blocks: Vec<TrunkBlock<'_>> = [&first, &second]
         .iter()
         .map(|v| TrunkBlock {
