@@ -335,12 +335,8 @@ impl BlockOp {
         res: &Tensor,
         dy: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let want = Wanted {
-            x: x.track_op(),
-            w: w.track_op(),
-            film: film.is_some_and(Tensor::track_op),
-        };
-        if !want.x && !want.w && !want.film {
+        let want = Wanted::tracked(x, w, film);
+        if want.none() {
             return Ok((None, None, None));
         }
         let (h, y) = self.state(film.is_some(), res)?;
@@ -406,6 +402,22 @@ pub(super) struct Wanted {
     pub(super) x: bool,
     pub(super) w: bool,
     pub(super) film: bool,
+}
+
+impl Wanted {
+    /// The gradients of the op's inputs that the graph tracks.
+    pub(super) fn tracked(x: &Tensor, w: &Tensor, film: Option<&Tensor>) -> Self {
+        Self {
+            x: x.track_op(),
+            w: w.track_op(),
+            film: film.is_some_and(Tensor::track_op),
+        }
+    }
+
+    /// No gradient at all: the backward pass has nothing to compute.
+    pub(super) fn none(self) -> bool {
+        !self.x && !self.w && !self.film
+    }
 }
 
 /// `buf` in pieces of `len` as `Some`, or `n` times `None` when `buf` is empty (an output

@@ -190,9 +190,8 @@ impl TrunkOp {
         res: &Tensor,
         dy: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (want_x, want_w) = (x.track_op(), w.track_op());
-        let want_f = film.is_some_and(Tensor::track_op);
-        if !want_x && !want_w && !want_f {
+        let tracked = Wanted::tracked(x, w, film);
+        if tracked.none() {
             return Ok((None, None, None));
         }
         let outputs = self
@@ -216,10 +215,10 @@ impl TrunkOp {
             let film_i = film
                 .map(|f| f.narrow(0, f0, fn_)?.reshape((b, 2 * op.c)))
                 .transpose()?;
+            // Every block but the first passes its input gradient on.
             let want = Wanted {
-                x: i > 0 || want_x,
-                w: want_w,
-                film: want_f,
+                x: i > 0 || tracked.x,
+                ..tracked
             };
             with_float!(self.name(), dy.dtype(), T => {
                 let (d, dw, df) = op.bwd_cpu::<T>(input, &h, &w_i, film_i.as_ref(), &y, &dy, want)?;
@@ -245,8 +244,8 @@ impl TrunkOp {
                 })
                 .transpose()
         };
-        let dw = if want_w { flat(dws)? } else { None };
-        let df = if want_f { flat(dfs)? } else { None };
+        let dw = if tracked.w { flat(dws)? } else { None };
+        let df = if tracked.film { flat(dfs)? } else { None };
         Ok((dx, dw, df))
     }
 }
