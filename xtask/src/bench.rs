@@ -11,7 +11,6 @@
 //! DMP loss against its two matrix products alone, interleaved) and `train_vs_matmul`
 //! (`train_step_gflops / matmul_gflops`).
 
-use mpn_nn::SeededNormal;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -21,6 +20,7 @@ use candle_nn::{VarBuilder, VarMap};
 use mpn_data::{generate_episode, DataPreset, NoProgress};
 use mpn_dmp::{Dmp, DmpConfig, DmpParams};
 use mpn_eval::{evaluate, EvalCondition, EvalOptions};
+use mpn_nn::SeededNormal;
 use mpn_train::batch::Batch;
 use mpn_train::model::{Mpn, MpnInput, DOFS};
 use mpn_train::optim::AdamW;

@@ -4,8 +4,7 @@
 
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
-use mpn_nn::DropoutRng;
-use mpn_nn::SeededNormal;
+use mpn_nn::{DropoutRng, SeededNormal};
 use mpn_vision::{ImageEncoder, ResidualEncoder, ResidualEncoderConfig};
 use std::time::Instant;
 

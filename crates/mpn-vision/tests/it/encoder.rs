@@ -2,8 +2,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use mpn_nn::DropoutRng;
-use mpn_nn::SeededNormal;
+use mpn_nn::{DropoutRng, SeededNormal};
 use mpn_vision::{
     normalize_batch_hwc_u8, Error, ImageEncoder, Normalization, Pooling, ResidualEncoder,
     ResidualEncoderConfig,
