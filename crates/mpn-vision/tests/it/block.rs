@@ -1,6 +1,7 @@
 //! The fused residual block (with and without FiLM, on a stacked front) against the
 //! composition of candle ops it replaces: values and gradients.
 
+use crate::conv::second_half;
 use crate::rel_diff;
 use candle_core::{DType, Device, Tensor, Var};
 use mpn_nn::SeededNormal;
@@ -8,7 +9,7 @@ use mpn_vision::conv::{conv2d_fused, ConvOptions};
 
 #[test]
 fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
-    use mpn_vision::conv::{conv2d_sum, residual_block, BlockWeights, ConvInput};
+    use mpn_vision::conv::{conv2d_sum, residual_block};
     let mut normal = SeededNormal::new(27);
     let dev = Device::Cpu;
     for (b, c_in, c, h, w) in [(5, 4, 6, 9, 8), (9, 3, 16, 16, 16), (1, 2, 3, 1, 2)] {
@@ -19,14 +20,7 @@ fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
         let b2 = normal.var(0f64, 0.5, c, &dev)?;
         let ws = normal.var(0f64, 0.5, (c, c_in, 1, 1), &dev)?;
         let bs = normal.var(0f64, 0.5, c, &dev)?;
-        let wt = BlockWeights {
-            w1: &w1,
-            b1: &b1,
-            w2: &w2,
-            b2: &b2,
-            ws: &ws,
-            bs: &bs,
-        };
+        let wt = block_weights([&w1, &b1, &w2, &b2, &ws, &bs].map(|v| v.as_tensor()));
         let ours = residual_block(&x, wt)?;
         // Without any gradient tracked (evaluation) `h` lives per chunk only: same values.
         let plain = [&w1, &b1, &w2, &b2, &ws, &bs].map(|v| v.detach());
@@ -52,20 +46,7 @@ fn fused_residual_block_matches_the_composition() -> candle_core::Result<()> {
                 relu: true,
             },
         )?;
-        let inputs = [
-            ConvInput {
-                x: &h2,
-                w: &w2,
-                stride: 1,
-                padding: 1,
-            },
-            ConvInput {
-                x: &x,
-                w: &ws,
-                stride: 2,
-                padding: 0,
-            },
-        ];
+        let inputs = second_half(&h2, &w2, &x, &ws);
         let composed = conv2d_sum(&inputs, Some(&(b2.as_tensor() + bs.as_tensor())?), true)?;
         assert!(rel_diff(&ours, &composed) < 1e-10);
         let r = normal.randn(0f64, 1., ours.dims(), &dev)?;

@@ -3,7 +3,7 @@
 use crate::rel_diff;
 use candle_core::{DType, Device, Tensor, Var};
 use mpn_nn::SeededNormal;
-use mpn_vision::conv::{conv2d, conv2d_fused, ConvOptions};
+use mpn_vision::conv::{conv2d, conv2d_fused, conv2d_sum, ConvInput, ConvOptions};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -285,7 +285,6 @@ fn bad_arguments_are_errors() {
 fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
     let mut normal = SeededNormal::new(25);
     // relu(conv3×3,s1,p1(h) + conv1×1,s2(x) + b): the residual block's second half.
-    use mpn_vision::conv::{conv2d_sum, ConvInput};
     let dev = Device::Cpu;
     for (b, c_in, c, hw, relu) in [
         (5, 3, 4, 9, true),
@@ -298,20 +297,7 @@ fn two_input_sum_matches_separate_convolutions() -> candle_core::Result<()> {
         let w2 = normal.var(0f64, 1., (c, c, 3, 3), &dev)?;
         let ws = normal.var(0f64, 1., (c, c_in, 1, 1), &dev)?;
         let bias = normal.var(0f64, 1., c, &dev)?;
-        let inputs = [
-            ConvInput {
-                x: &h,
-                w: &w2,
-                stride: 1,
-                padding: 1,
-            },
-            ConvInput {
-                x: &x,
-                w: &ws,
-                stride: 2,
-                padding: 0,
-            },
-        ];
+        let inputs = second_half(&h, &w2, &x, &ws);
         let ours = conv2d_sum(&inputs, Some(&bias), relu)?;
         let mut reference = (h.conv2d(&w2, 1, 1, 1, 1)? + x.conv2d(&ws, 0, 2, 1, 1)?)?
             .broadcast_add(&bias.reshape((1, c, 1, 1))?)?;
@@ -371,4 +357,28 @@ fn cat_channels_matches_candle_cat() -> candle_core::Result<()> {
     assert_eq!(rel_diff(ga.get(&map).unwrap(), gb.get(&map).unwrap()), 0.0);
     assert!(ga.get(&img).is_none(), "no gradient for the constant image");
     Ok(())
+}
+
+/// The inputs of the residual block's second half: a 3 × 3 stride-1 convolution of `h` and
+/// the 1 × 1 stride-2 shortcut of `x`.
+pub(crate) fn second_half<'a>(
+    h: &'a Tensor,
+    w2: &'a Tensor,
+    x: &'a Tensor,
+    ws: &'a Tensor,
+) -> [ConvInput<'a>; 2] {
+    [
+        ConvInput {
+            x: h,
+            w: w2,
+            stride: 1,
+            padding: 1,
+        },
+        ConvInput {
+            x,
+            w: ws,
+            stride: 2,
+            padding: 0,
+        },
+    ]
 }
